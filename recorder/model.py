@@ -168,6 +168,8 @@ class EventKind(enum.Enum):
     TAKEOVER = "takeover"
     RESUME = "resume"
     NOTE = "note"
+    CONTROLLER_ERROR = "controller_error"
+    SINK_ERROR = "sink_error"
 
 
 @dataclass(frozen=True, slots=True)

@@ -1,0 +1,86 @@
+"""Clocks for the loop: one interface, real time or simulated.
+
+The loop calls :meth:`Clock.tick` once per iteration and gets the tick's index, its time in seconds
+since the start, its wall-clock stamp and how late it started. The real-time clock sleeps until the
+tick's deadline (ticks on a fixed 20 ms grid from the start, so errors never accumulate); the
+simulated clock returns at once, so a 10-minute session runs in seconds. Everything else in the loop is
+the same code for both.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Protocol
+
+from recorder.model import TICK_PERIOD_S
+
+
+@dataclass(frozen=True, slots=True)
+class TickTime:
+    index: int
+    now_s: float
+    """Seconds since the clock started (real elapsed time, or index × period when simulated)."""
+    stamp_ns: int
+    """Wall-clock time of the tick (Unix epoch, ns): the log time of everything recorded for it."""
+    lateness_s: float
+    """How long after its deadline the tick started (0 when simulated)."""
+    skipped: int = 0
+    """Whole periods skipped because the loop overran them (real time only)."""
+
+
+class Clock(Protocol):
+    period_s: float
+
+    def tick(self) -> TickTime: ...
+
+
+class SimulatedClock:
+    """Advances one period per call without waiting. Stamps start at ``epoch_ns`` (default: now)."""
+
+    def __init__(self, period_s: float = TICK_PERIOD_S, epoch_ns: int | None = None) -> None:
+        if not period_s > 0:
+            raise ValueError(f"period must be > 0 s, got {period_s}")
+        self.period_s = period_s
+        self.epoch_ns = time.time_ns() if epoch_ns is None else epoch_ns
+        self._index = -1
+
+    def tick(self) -> TickTime:
+        self._index += 1
+        now_s = self._index * self.period_s
+        return TickTime(self._index, now_s, self.epoch_ns + round(now_s * 1e9), 0.0)
+
+
+class RealTimeClock:
+    """Sleeps to each tick's deadline on a fixed grid and measures how late the tick began.
+
+    If the loop overruns by a whole period or more, the missed slots are skipped (counted in
+    ``skipped``) rather than run back-to-back: a control loop should act on the present, not catch up.
+    """
+
+    def __init__(self, period_s: float = TICK_PERIOD_S) -> None:
+        if not period_s > 0:
+            raise ValueError(f"period must be > 0 s, got {period_s}")
+        self.period_s = period_s
+        self._start: float | None = None
+        self._epoch_ns = 0
+        self._index = -1
+
+    def tick(self) -> TickTime:
+        if self._start is None:
+            self._start = time.perf_counter()
+            self._epoch_ns = time.time_ns()
+            self._index = 0
+            return TickTime(0, 0.0, self._epoch_ns, 0.0)
+        self._index += 1
+        deadline = self._start + self._index * self.period_s
+        remaining = deadline - time.perf_counter()
+        if remaining > 0:
+            time.sleep(remaining)
+        now = time.perf_counter()
+        skipped = int((now - deadline) // self.period_s)
+        if skipped > 0:
+            self._index += skipped
+            deadline += skipped * self.period_s
+        now_s = now - self._start
+        return TickTime(self._index, now_s, self._epoch_ns + round(now_s * 1e9), now - deadline, skipped)

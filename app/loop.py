@@ -1,0 +1,318 @@
+"""The 50 Hz control loop: one tick, end to end.
+
+Each tick, on the loop's own thread::
+
+    clock.tick ─► radios.read ─► operator.latest ─► controller.step ─► arbiter ─► safety ─► base.apply
+                                                                                     └─► sinks (recorder, UI)
+
+Everything of the tick (observation, the operator's and the controller's commands, what was applied,
+mode, flags, events, ground truth in simulation) becomes one :class:`~recorder.model.Tick` under one
+timestamp, handed to every sink. Sinks must not block: the recorder enqueues for its writer thread, the
+UI keeps the latest snapshot.
+
+Other threads (the UI, the teleop socket) never touch loop state directly: they post requests (mode
+changes, resume, sinks, policy swaps) that the loop applies at the start of its next tick. The e-stop
+is the exception: it latches in the safety layer at once, so it acts on the very next tick.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import queue
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from typing import Protocol
+
+import numpy as np
+
+from app.arbiter import Arbiter
+from app.clock import Clock
+from app.controllers.base import Controller
+from app.ports import Base, GroundTruthSource, HumanSource, UwbSource
+from app.safety import SafetyInput, SafetyLayer
+from recorder.model import STOP, Command, Event, EventKind, Mode, Tick, TickFlag
+
+log = logging.getLogger(__name__)
+
+
+class TickSink(Protocol):
+    """Receives every tick on the loop thread. Must return quickly and never block on I/O."""
+
+    def on_tick(self, tick: Tick) -> None: ...
+
+
+@dataclass
+class LoopStats:
+    """What a run did: tick count, lateness distribution, how often each safety flag was raised."""
+
+    ticks: int = 0
+    skipped: int = 0
+    lateness_s: list[float] = field(default_factory=list)
+    flag_counts: dict[str, int] = field(default_factory=dict)
+
+    def record(self, tick: Tick, skipped: int) -> None:
+        self.ticks += 1
+        self.skipped += skipped
+        self.lateness_s.append(tick.lateness_s)
+        if tick.flags:
+            for flag in TickFlag:
+                if flag and flag in tick.flags and flag.name is not None:
+                    self.flag_counts[flag.name] = self.flag_counts.get(flag.name, 0) + 1
+
+    def lateness_ms(self) -> dict[str, float]:
+        """p50 / p99 / max lateness in milliseconds (zeros before any tick)."""
+        if not self.lateness_s:
+            return {"p50": 0.0, "p99": 0.0, "max": 0.0}
+        arr = np.asarray(self.lateness_s) * 1e3
+        return {
+            "p50": float(np.percentile(arr, 50)),
+            "p99": float(np.percentile(arr, 99)),
+            "max": float(arr.max()),
+        }
+
+
+_CONTROLLED_MODES = (Mode.SHADOW, Mode.AUTONOMOUS, Mode.BASELINE)
+
+
+class ControlLoop:
+    """Owns one tick's pipeline. Build it with its ports, then call :meth:`run` (or :meth:`step`)."""
+
+    def __init__(
+        self,
+        *,
+        clock: Clock,
+        uwb: UwbSource,
+        base: Base,
+        human: HumanSource | None = None,
+        policy: Controller | None = None,
+        baseline: Controller | None = None,
+        ground_truth: GroundTruthSource | None = None,
+        safety: SafetyLayer | None = None,
+        arbiter: Arbiter | None = None,
+        mode: Mode = Mode.MANUAL,
+    ) -> None:
+        self.clock = clock
+        self.uwb = uwb
+        self.base = base
+        self.human = human
+        self.ground_truth_source = ground_truth
+        self.safety = safety or SafetyLayer()
+        self.arbiter = arbiter or Arbiter(mode=Mode.MANUAL)
+        self._policy = policy
+        self._baseline = baseline
+        self._sinks: list[TickSink] = []
+        self._requests: queue.SimpleQueue[Callable[[], tuple[Event, ...]]] = queue.SimpleQueue()
+        self._stop = threading.Event()
+        self._last_now_s: float | None = None
+        self._pending_events: list[Event] = []
+        self.stats = LoopStats()
+        self.last_tick: Tick | None = None
+        self._pending_events.extend(self._set_mode(mode))
+        self._pending_events.append(Event(EventKind.SESSION_START, mode.name.lower()))
+
+    # -- requests from any thread -------------------------------------------------------------------
+
+    @property
+    def mode(self) -> Mode:
+        return self.arbiter.mode
+
+    @property
+    def policy(self) -> Controller | None:
+        return self._policy
+
+    def request_mode(self, mode: Mode) -> None:
+        """Switch mode on the next tick. Raises ``ValueError`` at once if the mode has no controller."""
+        self._check_mode_available(mode, self._policy)
+        self._requests.put(lambda: self._set_mode(mode))
+
+    def request_resume(self) -> None:
+        """After a takeover: hand control back to the controller (refused while the operator pushes)."""
+
+        def resume() -> tuple[Event, ...]:
+            self.arbiter.request_resume()
+            return ()
+
+        self._requests.put(resume)
+
+    def set_policy(self, policy: Controller | None) -> None:
+        """Swap the learned policy on the next tick; without one, policy modes fall back to manual."""
+
+        def swap() -> tuple[Event, ...]:
+            self._policy = policy
+            if policy is not None:
+                policy.reset()
+                return ()
+            if self.arbiter.mode in (Mode.SHADOW, Mode.AUTONOMOUS):
+                return self.arbiter.set_mode(Mode.MANUAL)
+            return ()
+
+        self._requests.put(swap)
+
+    def estop(self, reason: str = "operator") -> None:
+        """Latch the e-stop now (acts on the very next tick). Any thread."""
+        self.safety.estop(reason)
+
+    def reset_estop(self) -> None:
+        def reset() -> tuple[Event, ...]:
+            self.safety.reset_estop()
+            return ()
+
+        self._requests.put(reset)
+
+    def add_sink(self, sink: TickSink) -> None:
+        def add() -> tuple[Event, ...]:
+            self._sinks.append(sink)
+            return ()
+
+        self._requests.put(add)
+
+    def remove_sink(self, sink: TickSink, wait: bool = True, timeout_s: float = 1.0) -> None:
+        """Detach a sink; with ``wait`` (and a running loop) return once it will get no further ticks."""
+        done = threading.Event()
+
+        def remove() -> tuple[Event, ...]:
+            if sink in self._sinks:
+                self._sinks.remove(sink)
+            done.set()
+            return ()
+
+        self._requests.put(remove)
+        if wait:
+            done.wait(timeout_s)
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    # -- the loop thread -------------------------------------------------------------------------------
+
+    def add_sink_now(self, sink: TickSink) -> None:
+        """Attach a sink before the loop runs (same thread); later, use :meth:`add_sink`."""
+        self._sinks.append(sink)
+
+    def run(
+        self,
+        duration_s: float | None = None,
+        max_ticks: int | None = None,
+        on_tick: Callable[[Tick], None] | None = None,
+    ) -> LoopStats:
+        """Tick until ``duration_s`` of loop time, ``max_ticks`` ticks, or :meth:`stop`.
+
+        The base is told to stop when the run ends, however it ends.
+        """
+        limit = max_ticks
+        if duration_s is not None:
+            by_time = math.floor(duration_s / self.clock.period_s + 1e-9)
+            limit = by_time if limit is None else min(limit, by_time)
+        count = 0
+        try:
+            while not self._stop.is_set() and (limit is None or count < limit):
+                tick = self.step()
+                count += 1
+                if on_tick is not None:
+                    on_tick(tick)
+        finally:
+            self.base.apply(STOP, self._last_now_s or 0.0)
+        return self.stats
+
+    def step(self) -> Tick:
+        """Run one tick (waiting for its deadline on a real-time clock) and return it."""
+        tt = self.clock.tick()
+        events = self._pending_events
+        self._pending_events = []
+        while True:
+            try:
+                request = self._requests.get_nowait()
+            except queue.Empty:
+                break
+            try:
+                events.extend(request())
+            except ValueError as exc:  # e.g. a mode whose controller was unloaded meanwhile
+                log.warning("request refused: %s", exc)
+                events.append(Event(EventKind.NOTE, f"request refused: {exc}"))
+
+        now = tt.now_s
+        dt = self.clock.period_s if self._last_now_s is None else now - self._last_now_s
+        self._last_now_s = now
+
+        observation = replace(self.uwb.read(now), stamp_ns=tt.stamp_ns)
+        human_cmd = None
+        human_age = math.inf
+        if self.human is not None:
+            latest = self.human.latest(now, observation)
+            if latest is not None:
+                human_cmd = latest.command
+                human_age = max(0.0, now - latest.received_s)
+
+        mode = self.arbiter.mode
+        controller_cmd = None
+        controller = self._controller_for(mode)
+        if controller is not None:
+            try:
+                controller_cmd = controller.step(observation)
+            except Exception as exc:  # a failing model must stop the chair, not the loop
+                log.exception("controller failed")
+                events.append(Event(EventKind.CONTROLLER_ERROR, f"{type(exc).__name__}: {exc}"))
+                controller_cmd = Command(math.nan, math.nan)
+
+        selection = self.arbiter.select(human_cmd, human_age, controller_cmd)
+        events.extend(selection.events)
+        uwb_fresh = observation.is_fresh(self.safety.config.uwb_max_age_s)
+        safe = self.safety.filter(
+            SafetyInput(selection.command, selection.human_drives, human_age, uwb_fresh), dt
+        )
+        events.extend(safe.events)
+        self.base.apply(safe.command, now)
+
+        flags = safe.flags | (TickFlag.INTERVENTION if selection.intervention else TickFlag.NONE)
+        truth = self.ground_truth_source.ground_truth() if self.ground_truth_source is not None else None
+        tick = Tick(
+            index=tt.index,
+            stamp_ns=tt.stamp_ns,
+            mode=mode,
+            observation=observation,
+            applied=safe.command,
+            human=human_cmd,
+            human_age_s=human_age,
+            controller=controller_cmd,
+            flags=flags,
+            lateness_s=tt.lateness_s,
+            truth=truth,
+            events=tuple(replace(e, stamp_ns=tt.stamp_ns) for e in events),
+        )
+        self.last_tick = tick
+        self.stats.record(tick, tt.skipped)
+        self._deliver(tick)
+        return tick
+
+    def _deliver(self, tick: Tick) -> None:
+        for sink in list(self._sinks):
+            try:
+                sink.on_tick(tick)
+            except Exception as exc:  # a broken sink is detached; the chair keeps its safety
+                log.exception("tick sink %r failed; detached", sink)
+                self._sinks.remove(sink)
+                self._pending_events.append(Event(EventKind.SINK_ERROR, f"{type(exc).__name__}: {exc}"))
+
+    def _controller_for(self, mode: Mode) -> Controller | None:
+        if mode is Mode.BASELINE:
+            return self._baseline
+        if mode in (Mode.SHADOW, Mode.AUTONOMOUS):
+            return self._policy
+        return None
+
+    def _check_mode_available(self, mode: Mode, policy: Controller | None) -> None:
+        if mode in (Mode.SHADOW, Mode.AUTONOMOUS) and policy is None:
+            raise ValueError(f"mode {mode.name.lower()} needs a policy; load one first")
+        if mode is Mode.BASELINE and self._baseline is None:
+            raise ValueError("mode baseline needs a baseline controller")
+
+    def _set_mode(self, mode: Mode) -> tuple[Event, ...]:
+        self._check_mode_available(mode, self._policy)
+        events = self.arbiter.set_mode(mode)
+        if mode in _CONTROLLED_MODES:
+            controller = self._controller_for(mode)
+            if controller is not None:
+                controller.reset()
+        return events

@@ -1,0 +1,202 @@
+"""The safety layer: the only way a command reaches the actuator, in every mode.
+
+Whatever the arbiter picked (the human, the policy, the baseline, or nothing) passes through
+:meth:`SafetyLayer.filter` once per tick. What comes out is always finite and within the speed limits,
+and changes from one tick to the next within the acceleration limits, except for the hard stops that
+go to zero at once:
+
+* **e-stop** (latched): zero until :meth:`SafetyLayer.reset_estop` is called explicitly.
+* **watchdog**: the human is driving and their latest input is older than ``watchdog_s`` (a lost
+  browser, a hidden tab, a released deadman): zero. The loop, not the page, guarantees this.
+* **non-finite request**: a NaN or inf from a model: zero and an event.
+
+Softer conditions ramp: with stale or invalid UWB while a controller drives, the last output is held
+for ``uwb_hold_s`` (a short dropout should not jolt the rider), then the chair decelerates to a stop at
+``decel_max``. With nothing asking for motion the output also ramps to zero.
+
+Stale UWB does not stop a human who drives by eye (``manual``/``shadow`` or a takeover); it is only
+flagged. Anything the layer cannot vouch for stops the chair.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from recorder.model import STOP, Command, Event, EventKind, TickFlag
+
+_HARD_STOPS = TickFlag.ESTOP | TickFlag.WATCHDOG | TickFlag.NONFINITE_COMMAND
+_MAX_DT_S = 0.1
+"""A longer gap between ticks (a stalled loop) is treated as this long, so ramps stay gentle."""
+
+
+@dataclass(frozen=True, slots=True)
+class SafetyConfig:
+    """Limits of the chair as the rider should feel them. Defaults suit an attendant-following chair."""
+
+    v_max: float = 1.2
+    """Forward speed limit, m/s (the paper's maximum)."""
+    v_reverse_max: float = 0.3
+    """Reverse speed limit, m/s (positive number)."""
+    omega_max: float = 1.5
+    """Yaw rate limit, rad/s."""
+    accel_max: float = 1.0
+    """Speeding up, m/s²."""
+    decel_max: float = 1.5
+    """Slowing down, m/s² (controlled stops use it too)."""
+    alpha_max: float = 4.0
+    """Yaw acceleration, rad/s²."""
+    watchdog_s: float = 0.25
+    """No operator input for this long while the human drives: stop."""
+    uwb_max_age_s: float = 0.15
+    """A radio reading older than this is stale."""
+    uwb_hold_s: float = 0.3
+    """While a controller drives, hold the last output this long on stale UWB before stopping."""
+
+    def __post_init__(self) -> None:
+        for name in ("v_max", "v_reverse_max", "omega_max", "accel_max", "decel_max", "alpha_max"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"SafetyConfig.{name} must be a finite number >= 0, got {value!r}")
+        for name in ("watchdog_s", "uwb_max_age_s", "uwb_hold_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"SafetyConfig.{name} must be a finite number > 0, got {value!r}")
+
+
+@dataclass(frozen=True, slots=True)
+class SafetyInput:
+    """What the layer needs to know about one tick besides the request itself."""
+
+    requested: Command | None
+    """The arbiter's pick; ``None`` when nothing asks for motion."""
+    human_drives: bool
+    """The request comes from the operator (the watchdog applies)."""
+    human_age_s: float
+    """Age of the operator's latest input."""
+    uwb_fresh: bool
+    """At least one radio has a valid reading younger than ``uwb_max_age_s``."""
+
+
+@dataclass(frozen=True, slots=True)
+class SafetyOutput:
+    command: Command
+    flags: TickFlag
+    events: tuple[Event, ...]
+
+
+class SafetyLayer:
+    """Stateful filter between the arbiter and the actuator. Owned by the loop thread.
+
+    ``estop`` may be called from any thread (it only sets a flag that the next tick reads); everything
+    else is called by the loop.
+    """
+
+    def __init__(self, config: SafetyConfig | None = None) -> None:
+        self.config = config or SafetyConfig()
+        self._last = STOP
+        self._estop = False
+        self._estop_reason = ""
+        self._stale_for_s = 0.0
+        self._active: TickFlag = TickFlag.NONE
+
+    @property
+    def estopped(self) -> bool:
+        return self._estop
+
+    @property
+    def last_output(self) -> Command:
+        return self._last
+
+    def estop(self, reason: str = "operator") -> None:
+        """Latch the e-stop. Safe to call from any thread."""
+        self._estop_reason = reason
+        self._estop = True
+
+    def reset_estop(self) -> None:
+        """Release the latch (an explicit operator action). Motion resumes through the ramps from zero."""
+        self._estop = False
+
+    def reset(self) -> None:
+        """Forget the ramp state (the chair is known to stand still), keeping the e-stop latch."""
+        self._last = STOP
+        self._stale_for_s = 0.0
+
+    def filter(self, inp: SafetyInput, dt_s: float) -> SafetyOutput:
+        cfg = self.config
+        dt = min(max(dt_s, 0.0), _MAX_DT_S) if math.isfinite(dt_s) else _MAX_DT_S
+        flags = TickFlag.NONE
+        if not inp.uwb_fresh:
+            flags |= TickFlag.STALE_UWB
+            self._stale_for_s += dt
+        else:
+            self._stale_for_s = 0.0
+
+        request = inp.requested
+        if self._estop:
+            flags |= TickFlag.ESTOP
+        if inp.human_drives and not inp.human_age_s <= cfg.watchdog_s:
+            flags |= TickFlag.WATCHDOG
+        if request is not None and not request.finite:
+            flags |= TickFlag.NONFINITE_COMMAND
+
+        if flags & _HARD_STOPS:
+            output = STOP
+        elif request is None:
+            flags |= TickFlag.NO_COMMAND
+            output = self._ramp(STOP, dt)
+        elif not inp.uwb_fresh and not inp.human_drives:
+            if self._stale_for_s <= cfg.uwb_hold_s:
+                flags |= TickFlag.HOLDING
+                output = self._last
+            else:
+                flags |= TickFlag.UWB_STOP
+                output = self._ramp(STOP, dt)
+        else:
+            clipped = self._clip(request)
+            if clipped != request:
+                flags |= TickFlag.SPEED_LIMIT
+            output = self._ramp(clipped, dt)
+            if output != clipped:
+                flags |= TickFlag.ACCEL_LIMIT
+
+        events = self._transitions(flags)
+        self._last = output
+        return SafetyOutput(output, flags, events)
+
+    def _clip(self, command: Command) -> Command:
+        cfg = self.config
+        v = min(max(command.v, -cfg.v_reverse_max), cfg.v_max)
+        omega = min(max(command.omega, -cfg.omega_max), cfg.omega_max)
+        return Command(v, omega)
+
+    def _ramp(self, target: Command, dt: float) -> Command:
+        """Move from the last output toward ``target`` within the acceleration limits."""
+        cfg = self.config
+        last = self._last
+        slowing = target.v * last.v < 0.0 or abs(target.v) < abs(last.v)
+        dv_max = (cfg.decel_max if slowing else cfg.accel_max) * dt
+        v = last.v + min(max(target.v - last.v, -dv_max), dv_max)
+        dw_max = cfg.alpha_max * dt
+        omega = last.omega + min(max(target.omega - last.omega, -dw_max), dw_max)
+        return Command(v, omega)
+
+    def _transitions(self, flags: TickFlag) -> tuple[Event, ...]:
+        """Events for conditions that began or ended on this tick."""
+        watched = {
+            TickFlag.ESTOP: (EventKind.ESTOP, EventKind.ESTOP_RESET),
+            TickFlag.WATCHDOG: (EventKind.WATCHDOG, EventKind.WATCHDOG_CLEARED),
+            TickFlag.STALE_UWB: (EventKind.STALE_SENSOR, EventKind.SENSOR_RECOVERED),
+            TickFlag.NONFINITE_COMMAND: (EventKind.NONFINITE_COMMAND, None),
+        }
+        events: list[Event] = []
+        for flag, (on_kind, off_kind) in watched.items():
+            now_on = bool(flags & flag)
+            was_on = bool(self._active & flag)
+            if now_on and not was_on:
+                detail = self._estop_reason if flag is TickFlag.ESTOP else ""
+                events.append(Event(on_kind, detail))
+            elif was_on and not now_on and off_kind is not None:
+                events.append(Event(off_kind))
+        self._active = flags
+        return tuple(events)
