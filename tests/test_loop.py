@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 import threading
 import time
@@ -102,7 +103,7 @@ def test_manual_applies_the_human_and_records_everything_under_one_stamp():
     assert all(t.human == Command(0.5, 0.2) and t.controller is None for t in ticks)
     stamps = [t.stamp_ns for t in ticks]
     assert stamps[0] == 1_000_000_000_000
-    assert {b - a for a, b in zip(stamps, stamps[1:], strict=False)} == {round(TICK_PERIOD_S * 1e9)}
+    assert {b - a for a, b in itertools.pairwise(stamps)} == {round(TICK_PERIOD_S * 1e9)}
     assert all(t.observation.stamp_ns == t.stamp_ns for t in ticks)
     assert all(e.stamp_ns == t.stamp_ns for t in ticks for e in t.events)
     assert kinds(ticks)[:1] == [EventKind.SESSION_START]
@@ -110,7 +111,7 @@ def test_manual_applies_the_human_and_records_everything_under_one_stamp():
 
 def test_shadow_records_the_policy_beside_the_human_but_applies_the_human():
     policy = Constant(Command(1.0, -0.5))
-    loop, base = make_loop(human=Operator(Command(0.3, 0.0)), policy=policy, mode=Mode.SHADOW)
+    loop, _base = make_loop(human=Operator(Command(0.3, 0.0)), policy=policy, mode=Mode.SHADOW)
     ticks = run_ticks(loop, 80)
     assert ticks[-1].controller == Command(1.0, -0.5)
     assert ticks[-1].applied == Command(0.3, 0.0)
