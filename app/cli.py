@@ -1,0 +1,205 @@
+"""The ``followme`` command line: thin subcommands over library functions.
+
+Start-up matters in the field (``followme info`` on a fresh recording should answer at once), so this
+module imports only the standard library; each subcommand imports what it needs when it runs. Heavy
+libraries (torch, sklearn, viser) are imported only by the subcommands that use them.
+
+Exit codes: 0 done, 2 bad input (bad file, bad argument), 1 anything else. With ``--json`` exactly one
+JSON object goes to stdout (an ``{"error": ...}`` object on failure); progress and logs go to stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+EXIT_OK = 0
+EXIT_FAILURE = 1
+EXIT_BAD_INPUT = 2
+
+
+class BadInput(Exception):
+    """A problem with what the user gave us (exit code 2)."""
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
+    if not value > 0 or value != value or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a positive, finite number, got {text!r}")
+    return value
+
+
+def _non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text!r}")
+    return value
+
+
+def _add_json(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--json", action="store_true", help="print exactly one JSON object on stdout (logs go to stderr)"
+    )
+
+
+def _build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="followme",
+        description="Learn a wheelchair's UWB follow-me behaviour from a person: "
+        "record sessions, train policies, run them, review them.",
+    )
+    parser.add_argument("--version", action="store_true", help="print the version and exit")
+    parser.add_argument("-v", "--verbose", action="store_true", help="log more on stderr")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    sim = sub.add_parser(
+        "simulate",
+        help="record a session in the built-in simulator",
+        description="Run the 50 Hz loop in the simulator and record the session to MCAP. With "
+        "--controller expert the synthetic demonstrator drives as the human (a manual session, i.e. "
+        "demonstrations); with baseline the hand-tuned controller drives.",
+    )
+    sim.add_argument(
+        "--scenario",
+        default="random",
+        help="leader path: random, eight, square, line, or a CSV file t,x,y (default: random)",
+    )
+    sim.add_argument("--controller", choices=["expert", "baseline"], default="expert")
+    sim.add_argument(
+        "--duration",
+        type=_positive_float,
+        default=None,
+        metavar="SECONDS",
+        help="session length (default: the scenario's own length; 110 s for random)",
+    )
+    sim.add_argument("--seed", type=_non_negative_int, default=0)
+    sim.add_argument("--out", type=Path, required=True, metavar="FILE.mcap")
+    sim.add_argument("--realtime", action="store_true", help="run at 50 Hz wall time instead of at once")
+    sim.add_argument("--name", default=None, help="session name (default: the file's stem)")
+    sim.add_argument("--notes", default="", help="operator notes stored in the session")
+    sim.add_argument("--overwrite", action="store_true", help="replace FILE if it exists")
+    _add_json(sim)
+
+    info = sub.add_parser("info", help="summarise a session file (fast: reads the summary only)")
+    info.add_argument("file", type=Path, metavar="FILE.mcap")
+    _add_json(info)
+
+    rec = sub.add_parser("recover", help="rebuild a readable, indexed session from a truncated file")
+    rec.add_argument("src", type=Path, metavar="IN.mcap")
+    rec.add_argument("dst", type=Path, metavar="OUT.mcap")
+    rec.add_argument("--overwrite", action="store_true", help="replace OUT if it exists")
+    _add_json(rec)
+    return parser
+
+
+def _emit(args: argparse.Namespace, payload: dict[str, Any], text: str) -> None:
+    if getattr(args, "json", False):
+        sys.stdout.write(json.dumps(payload, default=str) + "\n")
+    else:
+        sys.stdout.write(text + ("\n" if not text.endswith("\n") else ""))
+
+
+def _check_output(path: Path, overwrite: bool) -> None:
+    if path.exists() and not overwrite:
+        raise BadInput(f"{path} exists; pass --overwrite to replace it (recorded data is never replaced silently)")
+    if path.suffix != ".mcap":
+        raise BadInput(f"{path}: the session file must end in .mcap")
+    if not path.parent.exists():
+        raise BadInput(f"{path.parent}: no such directory")
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from app.simulate import SimulateConfig, run_simulation
+
+    _check_output(args.out, args.overwrite)
+    config = SimulateConfig(
+        scenario=args.scenario,
+        controller=args.controller,
+        duration_s=args.duration,
+        seed=args.seed,
+        out=args.out,
+        realtime=args.realtime,
+        session_name=args.name or args.out.stem,
+        notes=args.notes,
+    )
+    try:
+        result = run_simulation(config, progress=not args.json)
+    except (ValueError, FileNotFoundError) as exc:
+        raise BadInput(str(exc)) from exc
+    _emit(args, result.as_dict(), result.describe())
+    return EXIT_OK
+
+
+def _cmd_info(args: argparse.Namespace) -> int:
+    from recorder.info import format_info, session_info
+
+    info = session_info(args.file)
+    _emit(args, info, format_info(info))
+    return EXIT_OK
+
+
+def _cmd_recover(args: argparse.Namespace) -> int:
+    from recorder.recover import recover
+
+    if args.dst.resolve() == args.src.resolve():
+        raise BadInput("IN and OUT are the same file; recover never overwrites its source")
+    _check_output(args.dst, args.overwrite)
+    report = recover(args.src, args.dst)
+    _emit(args, report.as_dict(), report.describe())
+    return EXIT_OK
+
+
+_COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
+    "simulate": _cmd_simulate,
+    "info": _cmd_info,
+    "recover": _cmd_recover,
+}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = _build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(
+        level=logging.INFO if args.verbose else logging.WARNING,
+        format="%(levelname)s %(name)s: %(message)s",
+        stream=sys.stderr,
+    )
+    if args.version:
+        from followme import __version__
+
+        print(f"followme {__version__}")
+        return EXIT_OK
+    if args.command is None:
+        parser.print_help(sys.stderr)
+        return EXIT_BAD_INPUT
+    try:
+        return _COMMANDS[args.command](args)
+    except BadInput as exc:
+        return _fail(args, str(exc), EXIT_BAD_INPUT)
+    except KeyboardInterrupt:
+        return _fail(args, "interrupted", EXIT_FAILURE)
+    except Exception as exc:
+        from recorder.errors import SessionError
+
+        if isinstance(exc, SessionError | FileNotFoundError | IsADirectoryError | PermissionError):
+            return _fail(args, str(exc), EXIT_BAD_INPUT)
+        logging.getLogger("followme").debug("failure", exc_info=True)
+        return _fail(args, f"{type(exc).__name__}: {exc}", EXIT_FAILURE)
+
+
+def _fail(args: argparse.Namespace, message: str, code: int) -> int:
+    print(f"followme {args.command}: error: {message}", file=sys.stderr)
+    if getattr(args, "json", False):
+        sys.stdout.write(json.dumps({"error": message, "exit_code": code}) + "\n")
+    return code
