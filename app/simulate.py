@@ -1,0 +1,217 @@
+"""A recorded session in the built-in simulator: what ``followme simulate`` runs.
+
+Wires one :class:`~app.sim.world.SimWorld` into the real loop (the same loop, safety layer and
+recorder that drive a real chair) and records every tick. With ``controller="expert"`` the synthetic
+demonstrator plays the human in ``manual`` mode, so the session is a demonstration; with
+``"baseline"`` the hand-tuned controller drives in ``baseline`` mode.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from app.clock import Clock, RealTimeClock, SimulatedClock
+from app.controllers.baseline import BaselineConfig, BaselineController
+from app.loop import ControlLoop
+from app.operators import ScriptedOperator
+from app.safety import SafetyConfig, SafetyLayer
+from app.sim.demonstrator import Demonstrator, DemonstratorConfig
+from app.sim.world import SimBase, SimConfig, SimUwbSource, SimWorld
+from recorder.model import Mode, Tick
+from recorder.writer import SessionWriter
+
+ControllerName = Literal["expert", "baseline"]
+
+
+@dataclass(frozen=True)
+class SimulateConfig:
+    """Everything that defines one simulated session (stored in the session's metadata)."""
+
+    out: Path
+    scenario: str = "random"
+    controller: ControllerName = "expert"
+    duration_s: float | None = None
+    """Session length; ``None`` means the scenario's own length."""
+    seed: int = 0
+    realtime: bool = False
+    session_name: str = ""
+    notes: str = ""
+    sim: SimConfig | None = None
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
+    baseline: BaselineConfig = field(default_factory=BaselineConfig)
+    demonstrator: DemonstratorConfig = field(default_factory=DemonstratorConfig)
+
+
+class _DistanceTracker:
+    """Collects the chair-to-leader distance from ground truth, for the summary."""
+
+    def __init__(self) -> None:
+        self.distances: list[float] = []
+        self.speeds: list[float] = []
+
+    def on_tick(self, tick: Tick) -> None:
+        if tick.truth is not None:
+            leader, chair = tick.truth.leader, tick.truth.chair
+            self.distances.append(math.hypot(leader.x - chair.x, leader.y - chair.y))
+        self.speeds.append(tick.applied.v)
+
+
+@dataclass(frozen=True)
+class SimulationResult:
+    path: Path
+    ticks: int
+    simulated_s: float
+    wall_s: float
+    bytes_written: int
+    messages: int
+    distance_mean_m: float
+    distance_min_m: float
+    distance_max_m: float
+    speed_mean_mps: float
+    flag_counts: dict[str, int]
+    lateness_ms: dict[str, float]
+    scenario: str
+    controller: str
+    seed: int
+
+    @property
+    def speedup(self) -> float:
+        return self.simulated_s / self.wall_s if self.wall_s > 0 else math.inf
+
+    def as_dict(self) -> dict[str, Any]:
+        data = asdict(self)
+        data["path"] = str(self.path)
+        data["speedup"] = self.speedup
+        return data
+
+    def describe(self) -> str:
+        flags = ", ".join(f"{k.lower()} {v}" for k, v in sorted(self.flag_counts.items())) or "none"
+        return "\n".join(
+            [
+                f"recorded {self.path} ({self.bytes_written / 1e6:.2f} MB, {self.messages} messages)",
+                f"  scenario {self.scenario}, controller {self.controller}, seed {self.seed}",
+                f"  {self.ticks} ticks = {self.simulated_s:.1f} s simulated in {self.wall_s:.2f} s wall "
+                f"({self.speedup:.0f}x)",
+                f"  distance to leader: mean {self.distance_mean_m:.2f} m, "
+                f"min {self.distance_min_m:.2f} m, max {self.distance_max_m:.2f} m",
+                f"  mean forward speed {self.speed_mean_mps:.2f} m/s; safety flags (ticks): {flags}",
+                f"  loop lateness p50 {self.lateness_ms['p50']:.2f} ms, p99 {self.lateness_ms['p99']:.2f} ms",
+            ]
+        )
+
+
+def session_metadata(config: SimulateConfig, sim: SimConfig, duration_s: float) -> dict[str, str]:
+    """The ``followme.session`` metadata of a simulated session: enough to reproduce it."""
+    return {
+        "session_name": config.session_name or config.out.stem,
+        "source": "simulator",
+        "scenario": config.scenario,
+        "seed": str(config.seed),
+        "controller": config.controller,
+        "mode": (Mode.MANUAL if config.controller == "expert" else Mode.BASELINE).name.lower(),
+        "duration_s": f"{duration_s:.3f}",
+        "realtime": str(config.realtime).lower(),
+        "operator_notes": config.notes,
+        "radio_mounts": json.dumps([asdict(m) for m in sim.radios]),
+        "sensor_model": json.dumps(asdict(sim.sensor)),
+        "chair_model": json.dumps(asdict(sim.chair)),
+        "simulator": json.dumps({"leader_start_distance_m": sim.leader_start_distance_m}),
+        "safety": json.dumps(asdict(config.safety)),
+        "baseline_gains": json.dumps(asdict(config.baseline)),
+        "demonstrator": json.dumps(asdict(config.demonstrator)),
+    }
+
+
+def run_simulation(config: SimulateConfig, progress: bool = False) -> SimulationResult:
+    """Run and record one simulated session. Raises ``ValueError`` for a bad scenario or duration."""
+    sim_config = config.sim or SimConfig(scenario=config.scenario, seed=config.seed)
+    world = SimWorld(sim_config)
+    duration_s = config.duration_s if config.duration_s is not None else world.leader_path.duration_s
+    if not (math.isfinite(duration_s) and duration_s > 0):
+        raise ValueError(f"duration must be a positive number of seconds, got {duration_s}")
+
+    clock: Clock = RealTimeClock() if config.realtime else SimulatedClock()
+    if config.controller == "expert":
+        human = ScriptedOperator(Demonstrator(config.demonstrator, sim_config.radios))
+        loop = ControlLoop(
+            clock=clock,
+            uwb=SimUwbSource(world),
+            base=SimBase(world),
+            human=human,
+            ground_truth=world,
+            safety=SafetyLayer(config.safety),
+            mode=Mode.MANUAL,
+        )
+    elif config.controller == "baseline":
+        loop = ControlLoop(
+            clock=clock,
+            uwb=SimUwbSource(world),
+            base=SimBase(world),
+            baseline=BaselineController(config.baseline),
+            ground_truth=world,
+            safety=SafetyLayer(config.safety),
+            mode=Mode.BASELINE,
+        )
+    else:
+        raise ValueError(f"unknown controller {config.controller!r}; expected expert or baseline")
+
+    tracker = _DistanceTracker()
+    writer = SessionWriter(config.out, session_metadata(config, sim_config, duration_s))
+    loop.add_sink_now(writer)
+    loop.add_sink_now(tracker)
+    bar = _TickProgress(duration_s) if progress else None
+    started = time.perf_counter()
+    try:
+        stats = loop.run(
+            duration_s=duration_s,
+            on_tick=(lambda tick: bar.update_to(tick.index)) if bar is not None else None,
+        )
+    finally:
+        written = writer.close()
+        if bar is not None:
+            bar.close()
+    wall_s = time.perf_counter() - started
+
+    distances = np.asarray(tracker.distances) if tracker.distances else np.asarray([math.nan])
+    return SimulationResult(
+        path=config.out,
+        ticks=stats.ticks,
+        simulated_s=stats.ticks * clock.period_s,
+        wall_s=wall_s,
+        bytes_written=config.out.stat().st_size,
+        messages=written.messages,
+        distance_mean_m=float(distances.mean()),
+        distance_min_m=float(distances.min()),
+        distance_max_m=float(distances.max()),
+        speed_mean_mps=float(np.mean(tracker.speeds)) if tracker.speeds else 0.0,
+        flag_counts=dict(stats.flag_counts),
+        lateness_ms=stats.lateness_ms(),
+        scenario=config.scenario,
+        controller=config.controller,
+        seed=config.seed,
+    )
+
+
+class _TickProgress:
+    """A tqdm bar in simulated seconds, updated at most every 50 ticks (cheap in the hot loop)."""
+
+    def __init__(self, total_s: float) -> None:
+        from tqdm import tqdm
+
+        self._bar = tqdm(total=round(total_s, 2), unit="sim s", leave=False, dynamic_ncols=True)
+        self._shown = 0
+
+    def update_to(self, index: int) -> None:
+        if index - self._shown >= 50:
+            self._bar.update((index - self._shown) / 50.0)
+            self._shown = index
+
+    def close(self) -> None:
+        self._bar.close()
