@@ -32,7 +32,7 @@ from app.clock import Clock
 from app.controllers.base import Controller
 from app.ports import Base, GroundTruthSource, HumanSource, UwbSource
 from app.safety import SafetyInput, SafetyLayer
-from recorder.model import STOP, Command, Event, EventKind, Mode, Tick, TickFlag
+from recorder.model import STOP, Command, Event, EventKind, Mode, Observation, Tick, TickFlag
 
 log = logging.getLogger(__name__)
 
@@ -50,16 +50,25 @@ class LoopStats:
     ticks: int = 0
     skipped: int = 0
     lateness_s: list[float] = field(default_factory=list)
-    flag_counts: dict[str, int] = field(default_factory=dict)
+    _by_mask: dict[int, int] = field(default_factory=dict)
 
     def record(self, tick: Tick, skipped: int) -> None:
         self.ticks += 1
         self.skipped += skipped
         self.lateness_s.append(tick.lateness_s)
-        if tick.flags:
+        mask = int(tick.flags)
+        if mask:
+            self._by_mask[mask] = self._by_mask.get(mask, 0) + 1
+
+    @property
+    def flag_counts(self) -> dict[str, int]:
+        """Ticks on which each flag was raised, by flag name."""
+        counts: dict[str, int] = {}
+        for mask, n in self._by_mask.items():
             for flag in TickFlag:
-                if flag and flag in tick.flags and flag.name is not None:
-                    self.flag_counts[flag.name] = self.flag_counts.get(flag.name, 0) + 1
+                if flag and mask & flag and flag.name is not None:
+                    counts[flag.name] = counts.get(flag.name, 0) + n
+        return counts
 
     def lateness_ms(self) -> dict[str, float]:
         """p50 / p99 / max lateness in milliseconds (zeros before any tick)."""
@@ -236,7 +245,7 @@ class ControlLoop:
         dt = self.clock.period_s if self._last_now_s is None else now - self._last_now_s
         self._last_now_s = now
 
-        observation = replace(self.uwb.read(now), stamp_ns=tt.stamp_ns)
+        observation = Observation(self.uwb.read(now).radios, tt.stamp_ns)
         human_cmd = None
         human_age = math.inf
         if self.human is not None:
@@ -265,7 +274,7 @@ class ControlLoop:
         events.extend(safe.events)
         self.base.apply(safe.command, now)
 
-        flags = safe.flags | (TickFlag.INTERVENTION if selection.intervention else TickFlag.NONE)
+        flags = (safe.flags | TickFlag.INTERVENTION) if selection.intervention else safe.flags
         truth = self.ground_truth_source.ground_truth() if self.ground_truth_source is not None else None
         tick = Tick(
             index=tt.index,
@@ -279,7 +288,7 @@ class ControlLoop:
             flags=flags,
             lateness_s=tt.lateness_s,
             truth=truth,
-            events=tuple(replace(e, stamp_ns=tt.stamp_ns) for e in events),
+            events=tuple(replace(e, stamp_ns=tt.stamp_ns) for e in events) if events else (),
         )
         self.last_tick = tick
         self.stats.record(tick, tt.skipped)

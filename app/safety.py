@@ -25,7 +25,23 @@ from dataclasses import dataclass
 
 from recorder.model import STOP, Command, Event, EventKind, TickFlag
 
-_HARD_STOPS = TickFlag.ESTOP | TickFlag.WATCHDOG | TickFlag.NONFINITE_COMMAND
+_ESTOP = int(TickFlag.ESTOP)
+_WATCHDOG = int(TickFlag.WATCHDOG)
+_STALE_UWB = int(TickFlag.STALE_UWB)
+_UWB_STOP = int(TickFlag.UWB_STOP)
+_NONFINITE = int(TickFlag.NONFINITE_COMMAND)
+_SPEED_LIMIT = int(TickFlag.SPEED_LIMIT)
+_ACCEL_LIMIT = int(TickFlag.ACCEL_LIMIT)
+_NO_COMMAND = int(TickFlag.NO_COMMAND)
+_HOLDING = int(TickFlag.HOLDING)
+_HARD_STOPS = _ESTOP | _WATCHDOG | _NONFINITE
+_TRANSITIONS: tuple[tuple[int, EventKind, EventKind | None], ...] = (
+    (_ESTOP, EventKind.ESTOP, EventKind.ESTOP_RESET),
+    (_WATCHDOG, EventKind.WATCHDOG, EventKind.WATCHDOG_CLEARED),
+    (_STALE_UWB, EventKind.STALE_SENSOR, EventKind.SENSOR_RECOVERED),
+    (_NONFINITE, EventKind.NONFINITE_COMMAND, None),
+)
+_WATCHED = _ESTOP | _WATCHDOG | _STALE_UWB | _NONFINITE
 _MAX_DT_S = 0.1
 """A longer gap between ticks (a stalled loop) is treated as this long, so ramps stay gentle."""
 
@@ -98,7 +114,7 @@ class SafetyLayer:
         self._estop = False
         self._estop_reason = ""
         self._stale_for_s = 0.0
-        self._active: TickFlag = TickFlag.NONE
+        self._active = 0
 
     @property
     def estopped(self) -> bool:
@@ -123,46 +139,49 @@ class SafetyLayer:
         self._stale_for_s = 0.0
 
     def filter(self, inp: SafetyInput, dt_s: float) -> SafetyOutput:
+        # Flags are plain int masks here (enum arithmetic costs microseconds at 50 Hz × 200x simulation);
+        # they become a TickFlag once, at the end.
         cfg = self.config
         dt = min(max(dt_s, 0.0), _MAX_DT_S) if math.isfinite(dt_s) else _MAX_DT_S
-        flags = TickFlag.NONE
+        flags = 0
         if not inp.uwb_fresh:
-            flags |= TickFlag.STALE_UWB
+            flags |= _STALE_UWB
             self._stale_for_s += dt
         else:
             self._stale_for_s = 0.0
 
         request = inp.requested
         if self._estop:
-            flags |= TickFlag.ESTOP
+            flags |= _ESTOP
         if inp.human_drives and not inp.human_age_s <= cfg.watchdog_s:
-            flags |= TickFlag.WATCHDOG
-        if request is not None and not request.finite:
-            flags |= TickFlag.NONFINITE_COMMAND
+            flags |= _WATCHDOG
+        if request is not None and not (math.isfinite(request.v) and math.isfinite(request.omega)):
+            flags |= _NONFINITE
 
         if flags & _HARD_STOPS:
             output = STOP
         elif request is None:
-            flags |= TickFlag.NO_COMMAND
+            flags |= _NO_COMMAND
             output = self._ramp(STOP, dt)
         elif not inp.uwb_fresh and not inp.human_drives:
             if self._stale_for_s <= cfg.uwb_hold_s:
-                flags |= TickFlag.HOLDING
+                flags |= _HOLDING
                 output = self._last
             else:
-                flags |= TickFlag.UWB_STOP
+                flags |= _UWB_STOP
                 output = self._ramp(STOP, dt)
         else:
             clipped = self._clip(request)
             if clipped != request:
-                flags |= TickFlag.SPEED_LIMIT
+                flags |= _SPEED_LIMIT
             output = self._ramp(clipped, dt)
             if output != clipped:
-                flags |= TickFlag.ACCEL_LIMIT
+                flags |= _ACCEL_LIMIT
 
-        events = self._transitions(flags)
+        events = self._transitions(flags) if (flags | self._active) & _WATCHED else ()
+        self._active = flags
         self._last = output
-        return SafetyOutput(output, flags, events)
+        return SafetyOutput(output, TickFlag(flags), events)
 
     def _clip(self, command: Command) -> Command:
         cfg = self.config
@@ -181,22 +200,14 @@ class SafetyLayer:
         omega = last.omega + min(max(target.omega - last.omega, -dw_max), dw_max)
         return Command(v, omega)
 
-    def _transitions(self, flags: TickFlag) -> tuple[Event, ...]:
+    def _transitions(self, flags: int) -> tuple[Event, ...]:
         """Events for conditions that began or ended on this tick."""
-        watched = {
-            TickFlag.ESTOP: (EventKind.ESTOP, EventKind.ESTOP_RESET),
-            TickFlag.WATCHDOG: (EventKind.WATCHDOG, EventKind.WATCHDOG_CLEARED),
-            TickFlag.STALE_UWB: (EventKind.STALE_SENSOR, EventKind.SENSOR_RECOVERED),
-            TickFlag.NONFINITE_COMMAND: (EventKind.NONFINITE_COMMAND, None),
-        }
         events: list[Event] = []
-        for flag, (on_kind, off_kind) in watched.items():
+        for flag, on_kind, off_kind in _TRANSITIONS:
             now_on = bool(flags & flag)
             was_on = bool(self._active & flag)
             if now_on and not was_on:
-                detail = self._estop_reason if flag is TickFlag.ESTOP else ""
-                events.append(Event(on_kind, detail))
+                events.append(Event(on_kind, self._estop_reason if flag == _ESTOP else ""))
             elif was_on and not now_on and off_kind is not None:
                 events.append(Event(off_kind))
-        self._active = flags
         return tuple(events)

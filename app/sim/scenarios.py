@@ -1,0 +1,258 @@
+"""Leader scenarios: where the person with the tag walks, deterministic per seed.
+
+The world frame: the chair starts at the origin facing +x; the leader starts ``start_distance_m`` ahead
+of it (2 m by default) at ``(s, 0)``, heading +x. Every scenario begins there.
+
+``random`` — the paper's demonstrations (Methodology, "Demonstration Phase"): a leader walking a random
+sequence of segments: forward (2–6 s at 0.5–1.4 m/s), turn left or right (an arc of 30–120° with a
+radius of 2–5 m, at 0.5–1.2 m/s) and stop (1–3 s standing). The first segment is forward, a stop never
+follows a stop. A person does not change speed or curvature instantly: speed ramps at 0.8 m/s²
+(accelerating) and 1.0 m/s² (braking), curvature at 0.5 m⁻¹/s. 110 s by default, the length of the
+paper's demonstration set, over which a good follower's distance spans about 1 to 3.4 m.
+
+The paper's three experiments, pinned so that results compare across versions. In all three the leader
+stands for ``STAND_START_S`` (1 s), walks at ``WALK_SPEED_MPS`` (1.0 m/s) with ``WALK_ACCEL_MPS2``
+(1.0 m/s²) ramps from and to standstill, and stands for ``STAND_END_S`` (2 s) at the end:
+
+- ``eight`` — two loops of ``EIGHT_RADIUS_M`` (3 m) radius meeting at the start point: first the left
+  (counter-clockwise) circle centred at ``(s, 3)``, then the right (clockwise) one centred at
+  ``(s, -3)``, back at ``(s, 0)`` heading +x. Extent x ∈ [s−3, s+3], y ∈ [−6, 6]; 4π·3 = 37.70 m,
+  walked without stopping: 38.70 s of walking, 41.70 s in all.
+- ``square`` — ``SQUARE_SIDE_M`` (8 m) sides with sharp 90° corners, counter-clockwise: corners at
+  ``(s+8, 0)``, ``(s+8, 8)``, ``(s, 8)`` and back to ``(s, 0)``; 32 m. A person leading a wheelchair
+  round a sharp corner stops and turns on the spot, so the leader brakes to a stop at each of the three
+  corners, turns 90° left in place over ``SQUARE_CORNER_PAUSE_S`` (1 s) and walks on: 4 × 9 s of
+  walking + 3 s of turning, 42 s in all.
+- ``line`` — ``LINE_LENGTH_M`` (30 m) straight along +x, from ``(s, 0)`` to ``(s+30, 0)``: 31 s of
+  walking, 34 s in all.
+
+Plus any path from a CSV file of ``t,x,y`` (:func:`app.sim.path.load_leader_csv`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from app.sim.path import PATH_SAMPLE_DT_S, LeaderPath, load_leader_csv
+from app.sim.seeding import Stream, stream_rng
+
+__all__ = [
+    "DEFAULT_START_DISTANCE_M",
+    "EIGHT_RADIUS_M",
+    "LINE_LENGTH_M",
+    "RANDOM_DURATION_S",
+    "SCENARIOS",
+    "SQUARE_CORNER_PAUSE_S",
+    "SQUARE_SIDE_M",
+    "STAND_END_S",
+    "STAND_START_S",
+    "WALK_ACCEL_MPS2",
+    "WALK_SPEED_MPS",
+    "LeaderPath",
+    "load_leader_csv",
+    "make_leader_path",
+]
+
+DEFAULT_START_DISTANCE_M = 2.0
+WALK_SPEED_MPS = 1.0
+WALK_ACCEL_MPS2 = 1.0
+STAND_START_S = 1.0
+STAND_END_S = 2.0
+EIGHT_RADIUS_M = 3.0
+SQUARE_SIDE_M = 8.0
+SQUARE_CORNER_PAUSE_S = 1.0
+LINE_LENGTH_M = 30.0
+RANDOM_DURATION_S = 110.0
+
+
+@dataclass(frozen=True, slots=True)
+class _Piece:
+    """A stretch of path: straight (``curvature`` 0) or a circular arc (curvature 1/R, positive left)."""
+
+    length: float
+    curvature: float = 0.0
+
+
+class _PathBuilder:
+    """Appends samples on the uniform grid: standing (optionally turning in place) and walking pieces."""
+
+    def __init__(self, x: float, y: float, heading: float, dt: float = PATH_SAMPLE_DT_S) -> None:
+        self.dt = dt
+        self.x = [x]
+        self.y = [y]
+        self.heading = [heading]
+        self.speed = [0.0]
+
+    def stand(self, duration_s: float, turn_rad: float = 0.0) -> None:
+        n = round(duration_s / self.dt)
+        x, y, h = self.x[-1], self.y[-1], self.heading[-1]
+        for k in range(1, n + 1):
+            self._append(x, y, h + turn_rad * k / n, 0.0)
+
+    def walk(self, pieces: list[_Piece], speed: float, accel: float) -> None:
+        """Walk the pieces from standstill to standstill: trapezoidal speed (triangular if short)."""
+        total = sum(p.length for p in pieces)
+        t_acc = speed / accel
+        d_acc = 0.5 * speed * t_acc
+        if total < 2.0 * d_acc:
+            speed = math.sqrt(accel * total)
+            t_acc = speed / accel
+            d_acc = 0.5 * total
+        t_end = 2.0 * t_acc + (total - 2.0 * d_acc) / speed
+        x0, y0, h0 = self.x[-1], self.y[-1], self.heading[-1]
+        starts = []  # (distance at the piece's start, piece, its start pose)
+        s = 0.0
+        for piece in pieces:
+            starts.append((s, piece, x0, y0, h0))
+            x0, y0, h0 = _along(piece, piece.length, x0, y0, h0)
+            s += piece.length
+        j = 0
+        for k in range(1, math.ceil(t_end / self.dt - 1e-9) + 1):
+            t = min(k * self.dt, t_end)
+            if t < t_acc:
+                dist, v = 0.5 * accel * t * t, accel * t
+            elif t <= t_end - t_acc:
+                dist, v = d_acc + speed * (t - t_acc), speed
+            else:
+                dist, v = total - 0.5 * accel * (t_end - t) ** 2, accel * (t_end - t)
+            while j + 1 < len(starts) and dist >= starts[j + 1][0]:
+                j += 1
+            s0, piece, px, py, ph = starts[j]
+            self._append(*_along(piece, min(dist - s0, piece.length), px, py, ph), v)
+
+    def _append(self, x: float, y: float, heading: float, speed: float) -> None:
+        self.x.append(x)
+        self.y.append(y)
+        self.heading.append(math.atan2(math.sin(heading), math.cos(heading)))
+        self.speed.append(speed)
+
+    def build(self, name: str) -> LeaderPath:
+        return LeaderPath.from_samples(
+            name, self.x, self.y, heading=self.heading, speed=self.speed, sample_dt=self.dt
+        )
+
+
+def _along(piece: _Piece, s: float, x: float, y: float, h: float) -> tuple[float, float, float]:
+    """The pose ``s`` metres along a piece that starts at pose ``(x, y, h)``."""
+    k = piece.curvature
+    if k == 0.0:
+        return x + s * math.cos(h), y + s * math.sin(h), h
+    h1 = h + k * s
+    return x + (math.sin(h1) - math.sin(h)) / k, y - (math.cos(h1) - math.cos(h)) / k, h1
+
+
+def _eight(start: float) -> LeaderPath:
+    b = _PathBuilder(start, 0.0, 0.0)
+    b.stand(STAND_START_S)
+    loop = 2.0 * math.pi * EIGHT_RADIUS_M
+    b.walk(
+        [_Piece(loop, 1.0 / EIGHT_RADIUS_M), _Piece(loop, -1.0 / EIGHT_RADIUS_M)],
+        WALK_SPEED_MPS,
+        WALK_ACCEL_MPS2,
+    )
+    b.stand(STAND_END_S)
+    return b.build("eight")
+
+
+def _square(start: float) -> LeaderPath:
+    b = _PathBuilder(start, 0.0, 0.0)
+    b.stand(STAND_START_S)
+    for corner in range(4):
+        b.walk([_Piece(SQUARE_SIDE_M)], WALK_SPEED_MPS, WALK_ACCEL_MPS2)
+        if corner < 3:
+            b.stand(SQUARE_CORNER_PAUSE_S, math.pi / 2.0)
+    b.stand(STAND_END_S)
+    return b.build("square")
+
+
+def _line(start: float) -> LeaderPath:
+    b = _PathBuilder(start, 0.0, 0.0)
+    b.stand(STAND_START_S)
+    b.walk([_Piece(LINE_LENGTH_M)], WALK_SPEED_MPS, WALK_ACCEL_MPS2)
+    b.stand(STAND_END_S)
+    return b.build("line")
+
+
+def _random(rng: np.random.Generator, duration_s: float, start: float) -> LeaderPath:
+    """Forward / left / right / stop segments with human-like speed and curvature ramps."""
+    dt = PATH_SAMPLE_DT_S
+    accel, brake, curvature_rate = 0.8, 1.0, 0.5
+    x, y, h, v, k = start, 0.0, 0.0, 0.0, 0.0
+    xs, ys, hs, vs = [x], [y], [h], [v]
+    n_total = round(duration_s / dt)
+    kind = "forward"
+    while len(xs) <= n_total:
+        if kind == "forward":
+            v_goal, k_goal, seg_s = rng.uniform(0.5, 1.4), 0.0, rng.uniform(2.0, 6.0)
+        elif kind == "stop":
+            v_goal, k_goal, seg_s = 0.0, 0.0, rng.uniform(1.0, 3.0)
+        else:
+            v_goal = rng.uniform(0.5, 1.2)
+            radius = rng.uniform(2.0, 5.0)
+            angle = rng.uniform(math.radians(30.0), math.radians(120.0))
+            k_goal = (1.0 if kind == "left" else -1.0) / radius
+            seg_s = angle * radius / v_goal
+        for _ in range(round(seg_s / dt)):
+            if len(xs) > n_total:
+                break
+            v = min(v + accel * dt, v_goal) if v < v_goal else max(v - brake * dt, v_goal)
+            step = curvature_rate * dt
+            k = min(k + step, k_goal) if k < k_goal else max(k - step, k_goal)
+            h += v * k * dt
+            x += v * math.cos(h) * dt
+            y += v * math.sin(h) * dt
+            xs.append(x)
+            ys.append(y)
+            hs.append(math.atan2(math.sin(h), math.cos(h)))
+            vs.append(v)
+        u = rng.random()
+        choices = ("forward", "left", "right") if kind == "stop" else ("forward", "left", "right", "stop")
+        weights = (0.4, 0.3, 0.3) if kind == "stop" else (0.3, 0.225, 0.225, 0.25)
+        kind = choices[-1]
+        for name, cumulative in zip(choices, np.cumsum(weights), strict=True):
+            if u < cumulative:
+                kind = name
+                break
+    return LeaderPath.from_samples("random", xs, ys, heading=hs, speed=vs, sample_dt=dt)
+
+
+_PINNED: dict[str, Callable[[float], LeaderPath]] = {"eight": _eight, "square": _square, "line": _line}
+SCENARIOS: tuple[str, ...] = ("eight", "line", "random", "square")
+"""The built-in scenario names (any other spec must be a path to a ``.csv`` file)."""
+
+
+def make_leader_path(
+    spec: str,
+    seed: int,
+    duration_s: float | None = None,
+    *,
+    start_distance_m: float = DEFAULT_START_DISTANCE_M,
+) -> LeaderPath:
+    """The leader path a scenario spec names: one of :data:`SCENARIOS`, or a path to a ``.csv`` file.
+
+    ``seed`` drives ``random`` (its own stream of the seed, see :mod:`app.sim.seeding`), so a
+    ``SimWorld`` with the same seed walks the same path; the pinned scenarios ignore it. ``duration_s``
+    cuts a path short or extends it with the leader standing at the end; ``None`` keeps the scenario's
+    own length (``RANDOM_DURATION_S`` for ``random``). ``start_distance_m`` places the built-in scenarios'
+    start ahead of the chair; a CSV file's coordinates are used as they are.
+    """
+    if duration_s is not None and not duration_s > 0.0:
+        raise ValueError(f"duration_s must be positive, got {duration_s}")
+    key = spec.strip()
+    if key.lower().endswith(".csv"):
+        path = load_leader_csv(key)
+    elif key.lower() == "random":
+        rng = stream_rng(seed, Stream.SCENARIO)
+        return _random(rng, RANDOM_DURATION_S if duration_s is None else duration_s, start_distance_m)
+    elif key.lower() in _PINNED:
+        path = _PINNED[key.lower()](start_distance_m)
+    else:
+        names = ", ".join(SCENARIOS)
+        raise ValueError(
+            f"unknown scenario {spec!r}; expected one of {names}, or a path to a .csv file (t,x,y)"
+        )
+    return path if duration_s is None else path.with_duration(duration_s)
