@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -23,7 +24,7 @@ EXIT_FAILURE = 1
 EXIT_BAD_INPUT = 2
 
 
-class BadInput(Exception):
+class BadInputError(Exception):
     """A problem with what the user gave us (exit code 2)."""
 
 
@@ -32,7 +33,7 @@ def _positive_float(text: str) -> float:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
-    if not value > 0 or value != value or value == float("inf"):
+    if not (math.isfinite(value) and value > 0):
         raise argparse.ArgumentTypeError(f"must be a positive, finite number, got {text!r}")
     return value
 
@@ -112,17 +113,21 @@ def _emit(args: argparse.Namespace, payload: dict[str, Any], text: str) -> None:
 
 def _check_output(path: Path, overwrite: bool) -> None:
     if path.exists() and not overwrite:
-        raise BadInput(f"{path} exists; pass --overwrite to replace it (recorded data is never replaced silently)")
+        raise BadInputError(
+            f"{path} exists; pass --overwrite to replace it (a recording is never replaced silently)"
+        )
     if path.suffix != ".mcap":
-        raise BadInput(f"{path}: the session file must end in .mcap")
+        raise BadInputError(f"{path}: the session file must end in .mcap")
     if not path.parent.exists():
-        raise BadInput(f"{path.parent}: no such directory")
+        raise BadInputError(f"{path.parent}: no such directory")
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from app.simulate import SimulateConfig, run_simulation
 
     _check_output(args.out, args.overwrite)
+    if args.overwrite:
+        args.out.unlink(missing_ok=True)
     config = SimulateConfig(
         scenario=args.scenario,
         controller=args.controller,
@@ -136,7 +141,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     try:
         result = run_simulation(config, progress=not args.json)
     except (ValueError, FileNotFoundError) as exc:
-        raise BadInput(str(exc)) from exc
+        raise BadInputError(str(exc)) from exc
     _emit(args, result.as_dict(), result.describe())
     return EXIT_OK
 
@@ -153,9 +158,9 @@ def _cmd_recover(args: argparse.Namespace) -> int:
     from recorder.recover import recover
 
     if args.dst.resolve() == args.src.resolve():
-        raise BadInput("IN and OUT are the same file; recover never overwrites its source")
+        raise BadInputError("IN and OUT are the same file; recover never overwrites its source")
     _check_output(args.dst, args.overwrite)
-    report = recover(args.src, args.dst)
+    report = recover(args.src, args.dst, overwrite=args.overwrite)
     _emit(args, report.as_dict(), report.describe())
     return EXIT_OK
 
@@ -185,7 +190,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_BAD_INPUT
     try:
         return _COMMANDS[args.command](args)
-    except BadInput as exc:
+    except BadInputError as exc:
         return _fail(args, str(exc), EXIT_BAD_INPUT)
     except KeyboardInterrupt:
         return _fail(args, "interrupted", EXIT_FAILURE)

@@ -65,7 +65,9 @@ def world_alone(seconds: float) -> float:
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--seconds", type=float, default=20.0, help="real-time run length for jitter")
     parser.add_argument("--sim-seconds", type=float, default=600.0, help="simulated length for speed")
     args = parser.parse_args(argv)

@@ -1,0 +1,96 @@
+"""``session_info``: a JSON-able description of one session, for ``followme info FILE [--json]``.
+
+Everything comes from the summary section and the metadata records; the tick share per mode comes
+from the ``followme.stats`` record the writer adds at close. Only for a file without it (written by
+another tool, or recovered from a crash) are the ``/followme/tick`` messages decoded to count modes,
+which takes about a second per hour of session.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from typing import Any
+
+import numpy as np
+
+from recorder.metadata import STATS_RECORD
+from recorder.model import Mode
+from recorder.reader import SessionSummary, read_session, read_summary
+
+
+def session_info(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """Path, duration, tick count, start/end (ISO 8601, UTC), topics, mode shares, metadata, attachments.
+
+    Raises :class:`~recorder.errors.NotMcapError`, :class:`~recorder.errors.TruncatedSessionError`
+    (suggesting ``followme recover``) or :class:`~recorder.errors.NotASessionError`.
+    """
+    summary = read_summary(path)
+    counts = _mode_counts(summary)
+    total = sum(counts.values())
+    return {
+        "path": summary.path,
+        "file_size": summary.file_size,
+        "duration_s": round(summary.duration_s, 6),
+        "tick_count": summary.tick_count,
+        "message_count": summary.message_count,
+        "start": summary.start_iso if summary.tick_count else None,
+        "end": summary.end_iso if summary.tick_count else None,
+        "topics": {name: {"type": t.msgtype, "count": t.count} for name, t in sorted(summary.topics.items())},
+        "modes": {name: (n / total if total else 0.0) for name, n in counts.items()},
+        "mode_ticks": counts,
+        "metadata": dict(summary.metadata),
+        "attachments": [
+            {"name": a.name, "media_type": a.media_type, "size": a.size, "log_time_ns": a.log_time_ns}
+            for a in summary.attachments
+        ],
+    }
+
+
+def format_info(info: dict[str, Any]) -> str:
+    """:func:`session_info`'s dict as text for a person (``followme info FILE``)."""
+    lines = [
+        f"{info['path']}  ({info['file_size'] / 1e6:.1f} MB)",
+        f"  {info['tick_count']} ticks, {info['duration_s']:.2f} s, {info['message_count']} messages",
+    ]
+    if info["start"]:
+        lines.append(f"  from {info['start']} to {info['end']}")
+    shares = [f"{name} {share:.0%}" for name, share in info["modes"].items() if info["mode_ticks"].get(name)]
+    if shares:
+        lines.append("  modes: " + ", ".join(shares))
+    width = max((len(name) for name in info["topics"]), default=0)
+    lines.append("  topics:")
+    for name, topic in info["topics"].items():
+        lines.append(f"    {name:<{width}}  {topic['count']:>8}  {topic['type']}")
+    lines.append("  metadata:")
+    for key, value in sorted(info["metadata"].items()):
+        text = value if len(value) <= 80 else value[:77] + "..."
+        lines.append(f"    {key}: {text}")
+    for attachment in info["attachments"]:
+        lines.append(
+            f"  attachment: {attachment['name']} ({attachment['media_type']}, {attachment['size']} bytes)"
+        )
+    return "\n".join(lines)
+
+
+def _mode_counts(summary: SessionSummary) -> dict[str, int]:
+    """Ticks per mode name: from ``followme.stats`` when it matches the tick count, else by decoding."""
+    for name, data in reversed(summary.metadata_records):
+        if name == STATS_RECORD and data.get("ticks") == str(summary.tick_count):
+            try:
+                parsed = json.loads(data["mode_ticks"])
+            except (KeyError, ValueError):
+                break
+            if isinstance(parsed, dict):
+                return {str(k): int(v) for k, v in parsed.items()}
+            break
+    modes = read_session(summary.path, strict=True).mode
+    values, counts = np.unique(modes, return_counts=True)
+    out = {m.name.lower(): 0 for m in Mode}
+    for value, count in zip(values.tolist(), counts.tolist(), strict=True):
+        key = Mode(value).name.lower() if value in Mode._value2member_map_ else str(value)
+        out[key] = int(count)
+    return out
+
+
+__all__ = ["format_info", "session_info"]

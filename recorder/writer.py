@@ -1,0 +1,426 @@
+"""``SessionWriter``: record ticks to one MCAP file without ever blocking the 50 Hz loop on I/O.
+
+The loop thread only puts ticks on an unbounded queue (microseconds, no lock held across I/O). One
+writer thread takes them off, serializes them (``recorder.schemas.TickEncoder``) and writes them with
+``mcap.writer.Writer``. Three guarantees follow from that split:
+
+* **Nothing recorded is dropped.** The queue has no bound; if the disk stalls, the queue grows
+  (watch :attr:`SessionWriter.queue_depth`) and drains when the disk comes back.
+* **A crash loses at most ~``flush_interval_s``.** The writer thread closes the current chunk and
+  flushes it to the OS every ``flush_interval_s`` (default 0.75 s) of wall time, whether or not ticks
+  keep coming, and ``fsync``s it (``fsync=True``) so a power cut is covered too, not only a kill.
+  (0.75 s: recording at 50 Hz then costs ~0.75 % of a core, ~0.85 % at 0.5 s; see the bench.)
+  An unflushed MCAP chunk is lost entirely on SIGKILL: mcap's default 1 MiB chunks would leave a
+  0-byte file (MEASURED.md).
+* **Errors are not swallowed.** An exception on the writer thread (disk full, bad value) stops it and
+  is raised, as :class:`WriterError` naming the file, from the next :meth:`write` or :meth:`close`.
+
+Closing drains the queue, writes a ``followme.stats`` record and the MCAP summary (indexes, counts),
+which is what makes ``read_summary`` instant. A file that never got its summary is still readable by
+streaming and is salvaged by ``recorder.recover``.
+"""
+
+from __future__ import annotations
+
+import atexit
+import contextlib
+import errno
+import json
+import logging
+import os
+import queue
+import threading
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass
+from types import TracebackType
+from typing import IO, Literal
+
+import mcap
+from mcap.writer import CompressionType
+from mcap.writer import Writer as McapWriter
+
+import followme
+from recorder.errors import WriterError
+from recorder.metadata import (
+    NOTES_KEY,
+    NOTES_RECORD,
+    SESSION_RECORD,
+    STATS_RECORD,
+    SessionMetadata,
+    check_record,
+    session_record,
+)
+from recorder.model import Mode, Tick, TickFlag
+from recorder.schemas import MESSAGE_ENCODING, PROFILE, SCHEMA_ENCODING, TOPICS, TickEncoder, schema_text
+
+log = logging.getLogger(__name__)
+
+Compression = Literal["zstd", "lz4", "none"]
+_INTERVENTION = int(TickFlag.INTERVENTION)
+_YIELD_EVERY_S = 0.001
+"""Longest stretch of writing between two GIL hand-overs (CPython's own switch interval is 5 ms).
+
+Handing over after every few ticks instead cost 15-25 % of the writer's throughput (measured); by
+time, the loop thread still never waits more than about a millisecond for the GIL."""
+_COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
+
+
+@dataclass(frozen=True, slots=True)
+class WriterStats:
+    """What :meth:`SessionWriter.close` reports."""
+
+    path: str
+    ticks: int
+    messages: int
+    bytes: int
+    duration_s: float
+    """From the first to the last tick stamp."""
+    flushes: int
+    """How many times the open chunk was closed and flushed to disk."""
+
+
+@dataclass(frozen=True, slots=True)
+class _MetadataJob:
+    name: str
+    data: dict[str, str]
+
+
+@dataclass(frozen=True, slots=True)
+class _AttachmentJob:
+    name: str
+    data: bytes
+    media_type: str
+    log_time_ns: int
+    create_time_ns: int
+
+
+class _Close:
+    """The sentinel that tells the writer thread to finish the file and stop."""
+
+
+_CLOSE = _Close()
+_Job = Tick | _MetadataJob | _AttachmentJob | _Close
+
+
+class SessionWriter:
+    """Write one session to ``path`` (a new ``.mcap`` file; an existing file is never overwritten).
+
+    ``metadata`` becomes the ``followme.session`` record (``format_version``, ``software_version`` and
+    ``created`` are filled in). The file, its header, schemas and that record are written before the
+    constructor returns, so a bad path fails here and not at the first tick.
+
+    Use it as a context manager or call :meth:`close`. :meth:`write` must get ticks with strictly
+    increasing ``stamp_ns`` (the reader aligns a tick's messages by that stamp).
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        metadata: Mapping[str, str] | SessionMetadata,
+        *,
+        compression: Compression = "zstd",
+        chunk_size: int = 1024 * 1024,
+        flush_interval_s: float = 0.75,
+        fsync: bool = True,
+    ) -> None:
+        if flush_interval_s <= 0:
+            raise ValueError(f"flush_interval_s must be positive, got {flush_interval_s}")
+        if compression not in _COMPRESSION:
+            raise ValueError(f"compression must be one of {sorted(_COMPRESSION)}, got {compression!r}")
+        self.path = os.fspath(path)
+        record = session_record(metadata)
+        self._flush_interval_s = flush_interval_s
+        self._wake = threading.Event()
+        self._fsync = fsync
+        self._queue: queue.SimpleQueue[_Job] = queue.SimpleQueue()
+        self._error: BaseException | None = None
+        self._closed = False
+        self._stats: WriterStats | None = None
+        self._last_stamp_ns: int | None = None
+        self._first_stamp_ns: int | None = None
+        self._ticks_queued = 0
+        self.ticks_written = 0
+        """Ticks the writer thread has handed to the MCAP writer (not necessarily flushed yet)."""
+        self.messages_written = 0
+        self.flushes = 0
+        self._mode_ticks: dict[int, int] = {}
+        self._interventions = 0
+        try:
+            self._stream: IO[bytes] = open(self.path, "xb")  # noqa: SIM115 - closed by the writer thread
+        except OSError as exc:
+            raise WriterError(self.path, f"cannot create the session file: {exc.strerror or exc}") from exc
+        try:
+            self._mcap = McapWriter(
+                self._stream, chunk_size=chunk_size, compression=_COMPRESSION[compression]
+            )
+            self._mcap.start(
+                profile=PROFILE, library=f"followme {followme.__version__}; mcap-python {mcap.__version__}"
+            )
+            schema_ids = {
+                msgtype: self._mcap.register_schema(msgtype, SCHEMA_ENCODING, schema_text(msgtype).encode())
+                for msgtype in dict.fromkeys(t.msgtype for t in TOPICS)
+            }
+            self._channels = {
+                t.name: self._mcap.register_channel(t.name, MESSAGE_ENCODING, schema_ids[t.msgtype])
+                for t in TOPICS
+            }
+            self._mcap.add_metadata(SESSION_RECORD, record)
+            self._sync()
+            if fsync:
+                _fsync_dir(self.path)
+        except BaseException as exc:
+            self._stream.close()
+            os.unlink(self.path)
+            raise WriterError(self.path, f"cannot start the session file: {exc}") from exc
+        self._encoder = TickEncoder()
+        self._thread = threading.Thread(target=self._run, name=f"SessionWriter({self.path})", daemon=True)
+        self._thread.start()
+        # A forgotten close() at interpreter exit still finishes the file (atexit runs before daemon
+        # threads are frozen).
+        atexit.register(self._close_at_exit)
+
+    # -- the loop thread's side --------------------------------------------------------------------
+
+    def write(self, tick: Tick) -> None:
+        """Queue one tick for writing. Never blocks on I/O; raises the writer thread's error, if any."""
+        self._check_usable()
+        stamp = tick.stamp_ns
+        if self._last_stamp_ns is not None and stamp <= self._last_stamp_ns:
+            raise ValueError(
+                f"{self.path}: tick {tick.index} has stamp_ns {stamp}, not after the previous tick's "
+                f"{self._last_stamp_ns}; a session's tick stamps must strictly increase"
+            )
+        if tick.index < 0:
+            raise ValueError(f"{self.path}: tick index must be >= 0, got {tick.index}")
+        if self._first_stamp_ns is None:
+            self._first_stamp_ns = stamp
+        self._last_stamp_ns = stamp
+        self._ticks_queued += 1
+        self._queue.put(tick)
+
+    def on_tick(self, tick: Tick) -> None:
+        """The ``app.loop.TickSink`` interface: the same as :meth:`write`."""
+        self.write(tick)
+
+    def set_notes(self, text: str) -> None:
+        """Record operator notes (a ``followme.notes`` record); the latest call wins when read back."""
+        self.add_metadata(NOTES_RECORD, {NOTES_KEY: text})
+
+    def add_metadata(self, name: str, data: Mapping[str, str]) -> None:
+        """Queue a named string→string metadata record, written in order with the ticks."""
+        self._check_usable()
+        self._queue.put(_MetadataJob(name, check_record(name, data)))
+
+    def add_attachment(
+        self,
+        name: str,
+        data: bytes,
+        media_type: str = "application/octet-stream",
+        *,
+        log_time_ns: int | None = None,
+    ) -> None:
+        """Queue a file to attach (a policy checkpoint); ``log_time_ns`` defaults to the last tick's stamp."""
+        self._check_usable()
+        if not name:
+            raise ValueError("an attachment needs a name")
+        now = time.time_ns()
+        if log_time_ns is None:
+            log_time_ns = self._last_stamp_ns if self._last_stamp_ns is not None else now
+        self._queue.put(_AttachmentJob(name, bytes(data), media_type, log_time_ns, now))
+
+    @property
+    def queue_depth(self) -> int:
+        """Jobs (mostly ticks) queued but not yet taken by the writer thread."""
+        return self._queue.qsize()
+
+    @property
+    def ticks_queued(self) -> int:
+        return self._ticks_queued
+
+    @property
+    def error(self) -> BaseException | None:
+        """The writer thread's exception, if it failed (also raised by the next write/close)."""
+        return self._error
+
+    def close(self) -> WriterStats:
+        """Drain the queue, write the summary and close the file. Idempotent; returns the statistics."""
+        if self._stats is not None:
+            return self._stats
+        if not self._closed:
+            self._closed = True
+            self._queue.put(_CLOSE)
+            self._wake.set()
+            atexit.unregister(self._close_at_exit)
+        self._thread.join()
+        if self._error is not None:
+            raise self._writer_error() from self._error
+        if (late := self._queue.qsize()) > 0:  # a write() racing close() from another thread
+            raise WriterError(self.path, f"{late} jobs were queued while the writer was closing; not written")
+        first, last = self._first_stamp_ns, self._last_stamp_ns
+        self._stats = WriterStats(
+            path=self.path,
+            ticks=self.ticks_written,
+            messages=self.messages_written,
+            bytes=os.path.getsize(self.path),
+            duration_s=0.0 if first is None or last is None else (last - first) / 1e9,
+            flushes=self.flushes,
+        )
+        return self._stats
+
+    def __enter__(self) -> SessionWriter:
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self.close()
+
+    def _check_usable(self) -> None:
+        if self._error is not None:
+            raise self._writer_error() from self._error
+        if self._closed:
+            raise WriterError(self.path, "the session writer is closed")
+
+    def _writer_error(self) -> WriterError:
+        lost = self._queue.qsize()
+        return WriterError(
+            self.path,
+            f"the writer thread failed after {self.ticks_written} ticks ({type(self._error).__name__}: "
+            f"{self._error}); {lost} queued jobs were not written and the file has no summary",
+        )
+
+    def _close_at_exit(self) -> None:
+        try:
+            self.close()
+        except Exception as exc:  # nobody is left to raise to: say it on stderr rather than lose it
+            log.error("closing %s at exit failed: %s", self.path, exc)
+
+    # -- the writer thread --------------------------------------------------------------------------
+
+    def _run(self) -> None:
+        try:
+            self._serve()
+        except BaseException as exc:
+            self._error = exc
+            # Keep what was already written: close the open chunk so ``recover`` can salvage it (this
+            # fails too when the disk is the problem, and then there is nothing more to save).
+            with contextlib.suppress(Exception):
+                self._sync()
+            with contextlib.suppress(Exception):
+                self._stream.close()
+
+    def _serve(self) -> None:
+        """Every ``flush_interval_s``: wake, write everything queued, close the chunk and flush it.
+
+        Waking once per flush instead of once per tick matters at 50 Hz: a thread woken for every
+        tick runs cold each time and costs about twice the CPU per tick of a warm burst (measured on
+        this project's 2-core VM at a 0.5 s flush: ~1.8 % vs ~1.0 % of a core). It costs no
+        durability: data is only safe once flushed, and the flush follows the burst. Every
+        millisecond of a burst the thread yields the GIL (``sleep(0)``), so the loop thread never
+        waits long for it. A backlog (a stalled disk, a fast simulation) is still flushed every
+        ``flush_interval_s`` while it drains.
+        """
+        get, interval = self._queue.get_nowait, self._flush_interval_s
+        next_flush = time.monotonic() + interval
+        dirty = False
+        clock = time.perf_counter
+        last_yield = clock()
+        while True:
+            self._wake.wait(max(0.0, next_flush - time.monotonic()))
+            # Drain everything queued, then flush: the flush must follow the burst, or the burst's
+            # ticks would wait a whole extra interval in memory. Only a drain that itself runs longer
+            # than an interval (a backlog) flushes on the way.
+            burst_deadline = time.monotonic() + interval
+            while True:
+                try:
+                    job = get()
+                except queue.Empty:
+                    break
+                if isinstance(job, Tick):
+                    self._write_tick(job)
+                elif isinstance(job, _Close):
+                    self._finish()
+                    return
+                else:
+                    self._write_job(job)
+                dirty = True
+                if time.monotonic() >= burst_deadline:
+                    self._sync()
+                    dirty = False
+                    burst_deadline = time.monotonic() + interval
+                if clock() - last_yield >= _YIELD_EVERY_S:
+                    time.sleep(0)  # hand the GIL to the loop thread if it is waiting for it
+                    last_yield = clock()
+            now = time.monotonic()
+            if now >= next_flush:
+                if dirty:
+                    self._sync()
+                    dirty = False
+                next_flush = now + interval
+
+    def _write_tick(self, tick: Tick) -> None:
+        stamp, channels, add = tick.stamp_ns, self._channels, self._mcap.add_message
+        sequence = tick.index & 0xFFFFFFFF
+        messages = self._encoder.encode(tick)
+        for topic, data in messages:
+            add(channels[topic], stamp, data, stamp, sequence)
+        self.messages_written += len(messages)
+        self.ticks_written += 1
+        mode = int(tick.mode)
+        self._mode_ticks[mode] = self._mode_ticks.get(mode, 0) + 1
+        self._interventions += (int(tick.flags) & _INTERVENTION) != 0
+
+    def _write_job(self, job: _MetadataJob | _AttachmentJob) -> None:
+        if isinstance(job, _MetadataJob):
+            self._mcap.add_metadata(job.name, job.data)
+        else:
+            self._mcap.add_attachment(job.create_time_ns, job.log_time_ns, job.name, job.media_type, job.data)
+
+    def _sync(self) -> None:
+        """Close the open chunk, hand it to the OS and, with ``fsync``, to the disk."""
+        self._mcap.flush()  # type: ignore[no-untyped-call]
+        self.flushes += 1
+        if self._fsync:
+            try:
+                os.fsync(self._stream.fileno())
+            except OSError as exc:
+                if exc.errno not in (errno.EINVAL, errno.ENOTSUP, errno.EROFS):
+                    raise  # EIO and friends: the data did not reach the disk; that must not go unseen
+                self._fsync = False  # a file system without fsync (some FUSE, pipes): flush only
+                log.warning("%s: fsync is not supported here (%s); flushing without it", self.path, exc)
+
+    def _finish(self) -> None:
+        modes = {m.name.lower(): self._mode_ticks.get(int(m), 0) for m in Mode}
+        modes.update({str(k): v for k, v in self._mode_ticks.items() if k not in Mode._value2member_map_})
+        self._mcap.add_metadata(
+            STATS_RECORD,
+            {
+                "ticks": str(self.ticks_written),
+                "messages": str(self.messages_written),
+                "mode_ticks": json.dumps(modes),
+                "interventions": str(self._interventions),
+            },
+        )
+        self._mcap.finish()  # type: ignore[no-untyped-call]
+        self._stream.flush()
+        if self._fsync:
+            os.fsync(self._stream.fileno())
+        self._stream.close()
+
+
+def _fsync_dir(path: str) -> None:
+    """Make the new file's directory entry durable, so a power cut does not lose the whole file."""
+    try:
+        fd = os.open(os.path.dirname(os.path.abspath(path)), os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+__all__ = ["Compression", "SessionWriter", "WriterStats"]

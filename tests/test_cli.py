@@ -1,0 +1,132 @@
+"""The ``followme`` command line as a user runs it: real processes, real files, exit codes, --json."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+
+def followme(*args: str, cwd: Path | None = None, timeout: float = 120) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "followme", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        cwd=cwd,
+        check=False,
+    )
+
+
+def one_json_object(stdout: str) -> dict[str, Any]:
+    payload = json.loads(stdout)  # fails on anything but exactly one JSON document
+    assert isinstance(payload, dict)
+    return payload
+
+
+@pytest.fixture(scope="module")
+def eight(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("cli") / "eight.mcap"
+    done = followme(
+        "simulate", "--scenario", "eight", "--controller", "expert", "--seed", "1", "--out", str(out)
+    )
+    assert done.returncode == 0, done.stderr
+    assert "recorded" in done.stdout and "distance to leader" in done.stdout
+    return out
+
+
+def test_simulate_json_prints_one_object(tmp_path: Path):
+    out = tmp_path / "line.mcap"
+    done = followme(
+        "simulate",
+        "--scenario",
+        "line",
+        "--controller",
+        "baseline",
+        "--duration",
+        "10",
+        "--out",
+        str(out),
+        "--json",
+    )
+    assert done.returncode == 0, done.stderr
+    result = one_json_object(done.stdout)
+    assert result["ticks"] == 500
+    assert result["controller"] == "baseline"
+    assert 0.5 < result["distance_mean_m"] < 4.0
+    assert out.stat().st_size == result["bytes_written"]
+
+
+def test_info_reads_the_summary(eight: Path):
+    done = followme("info", str(eight), "--json")
+    assert done.returncode == 0, done.stderr
+    info = one_json_object(done.stdout)
+    assert info["tick_count"] > 1000
+    assert "/uwb/1" in info["topics"] and "/cmd_vel/human" in info["topics"]
+    assert info["metadata"]["scenario"] == "eight"
+    text = followme("info", str(eight))
+    assert text.returncode == 0 and "eight" in text.stdout
+
+
+def test_simulate_refuses_to_overwrite_a_recording(eight: Path):
+    done = followme("simulate", "--scenario", "line", "--out", str(eight))
+    assert done.returncode == 2
+    assert "exists" in done.stderr and "--overwrite" in done.stderr
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["simulate", "--scenario", "zigzag", "--out", "x.mcap"], "zigzag"),
+        (["simulate", "--duration", "-3", "--out", "x.mcap"], "positive"),
+        (["simulate", "--seed", "many", "--out", "x.mcap"], "whole number"),
+        (["simulate", "--scenario", "line"], "--out"),
+        (["simulate", "--scenario", "missing.csv", "--out", "x.mcap"], "missing.csv"),
+        (["simulate", "--scenario", "line", "--out", "x.txt"], ".mcap"),
+        (["frobnicate"], "invalid choice"),
+    ],
+)
+def test_bad_arguments_exit_2_with_a_clear_message(tmp_path: Path, args: list[str], message: str):
+    done = followme(*args, cwd=tmp_path)
+    assert done.returncode == 2, done.stdout + done.stderr
+    assert message in done.stderr
+
+
+def test_info_on_files_that_are_not_sessions(tmp_path: Path):
+    text = tmp_path / "notes.mcap"
+    text.write_text("this is not an MCAP file\n")
+    done = followme("info", str(text))
+    assert done.returncode == 2 and "not an MCAP file" in done.stderr.replace("not a MCAP", "not an MCAP")
+    missing = followme("info", str(tmp_path / "nope.mcap"), "--json")
+    assert missing.returncode == 2
+    assert "error" in one_json_object(missing.stdout)
+
+
+def test_truncated_file_suggests_recover_and_recover_restores_it(eight: Path, tmp_path: Path):
+    data = eight.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) * 2 // 3])
+    info = followme("info", str(cut))
+    assert info.returncode == 2
+    assert "recover" in info.stderr
+    fixed = tmp_path / "fixed.mcap"
+    done = followme("recover", str(cut), str(fixed), "--json")
+    assert done.returncode == 0, done.stderr
+    report = one_json_object(done.stdout)
+    assert report["ticks_recovered"] > 0
+    again = followme("info", str(fixed), "--json")
+    assert again.returncode == 0, again.stderr
+    assert one_json_object(again.stdout)["tick_count"] == report["ticks_recovered"]
+    same = followme("recover", str(fixed), str(fixed))
+    assert same.returncode == 2
+
+
+def test_help_and_version():
+    done = followme("--help")
+    assert done.returncode == 0 and "simulate" in done.stdout
+    version = followme("--version")
+    assert version.returncode == 0 and version.stdout.startswith("followme ")
