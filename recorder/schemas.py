@@ -7,15 +7,13 @@ commands, ``PoseStamped`` for ground truth); three own types in the package ``fo
 what no standard type does (a UWB range + angle of arrival with validity, the loop's per-tick state,
 and session events).
 
-Serialization is rosbags' generated ``serialize_cdr``. The encoder keeps one message object per topic
-and mutates it for each tick instead of building nested objects anew: that halves the cost per message
-(measured, about 90k → 180k TwistStamped/s on this machine). It is safe because the encoder belongs to
-the one writer thread and every message is serialized before the object is touched again.
+The schemas and the reference serialization are rosbags' (typestore, ``serialize_cdr``). The per-tick
+messages, whose layout never changes, are packed with one ``struct`` format each
+(:mod:`recorder.packers`), tested byte for byte against rosbags; events go through rosbags.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import Any
@@ -23,7 +21,14 @@ from typing import Any
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
-from recorder.model import Command, Event, Pose2D, Tick, TickFlag, UwbReading
+from recorder.model import Event, Tick
+from recorder.packers import (
+    PoseStampedPacker,
+    TickStatePacker,
+    TwistStampedPacker,
+    UwbMeasurementPacker,
+    yaw_to_quaternion,
+)
 
 PROFILE = "ros2"
 SCHEMA_ENCODING = "ros2msg"
@@ -82,8 +87,6 @@ class TopicSpec:
     written: str
 
 
-_INTERVENTION = int(TickFlag.INTERVENTION)
-
 TICK_TOPIC = "/followme/tick"
 EVENTS_TOPIC = "/followme/events"
 UWB_TOPICS = ("/uwb/1", "/uwb/2")
@@ -127,151 +130,60 @@ def split_stamp(stamp_ns: int) -> tuple[int, int]:
     return divmod(int(stamp_ns), 1_000_000_000)
 
 
-def yaw_to_quaternion(yaw: float) -> tuple[float, float, float, float]:
-    """A rotation of ``yaw`` about z as ``(x, y, z, w)``; NaN stays NaN."""
-    half = 0.5 * yaw
-    return 0.0, 0.0, math.sin(half), math.cos(half)
-
-
 class TickEncoder:
     """Turns a :class:`Tick` into ``(topic, cdr_bytes)`` pairs, the tick's state message last.
 
     The ``/followme/tick`` message goes last on purpose: if a crash cuts a tick's messages apart, the
     reader's rows (defined by tick messages) only contain ticks whose every message made it to disk.
-    Not thread-safe: one encoder per writer thread.
+
+    The fixed-layout messages are packed by :mod:`recorder.packers` (byte-identical to rosbags, tested);
+    events, whose strings vary, by rosbags' ``serialize_cdr`` on one reused message object. Not
+    thread-safe: one encoder per writer thread.
     """
 
     def __init__(self) -> None:
         store = typestore()
         self._store = store
         t = store.types
-        time_t, header_t = t["builtin_interfaces/msg/Time"], t["std_msgs/msg/Header"]
-        vec_t, twist_t = t["geometry_msgs/msg/Vector3"], t["geometry_msgs/msg/Twist"]
-
-        def header(frame: str) -> Any:
-            return header_t(stamp=time_t(sec=0, nanosec=0), frame_id=frame)
-
-        def twist() -> Any:
-            return t[TWIST_STAMPED](
-                header=header(BASE_FRAME),
-                twist=twist_t(linear=vec_t(x=0.0, y=0.0, z=0.0), angular=vec_t(x=0.0, y=0.0, z=0.0)),
-            )
-
-        def pose() -> Any:
-            return t[POSE_STAMPED](
-                header=header(WORLD_FRAME),
-                pose=t["geometry_msgs/msg/Pose"](
-                    position=t["geometry_msgs/msg/Point"](x=0.0, y=0.0, z=0.0),
-                    orientation=t["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
-                ),
-            )
-
-        self._uwb = [
-            t[UWB_MEASUREMENT](
-                header=header(frame),
-                radio=i + 1,
-                range=math.nan,
-                aoa=math.nan,
-                range_valid=False,
-                aoa_valid=False,
-                age=math.inf,
-                received=time_t(sec=0, nanosec=0),
-            )
-            for i, frame in enumerate(UWB_FRAMES)
-        ]
-        self._human, self._controller, self._applied = twist(), twist(), twist()
-        self._leader, self._chair = pose(), pose()
-        self._event: Any = t[EVENT](header=header(""), kind="", detail="")
-        self._tick: Any = t[TICK_STATE](
-            header=header(""),
-            index=0,
-            mode=0,
-            flags=0,
-            intervention=False,
-            human_valid=False,
-            human_age=math.inf,
-            controller_valid=False,
-            lateness=0.0,
+        stamp = t["builtin_interfaces/msg/Time"](sec=0, nanosec=0)
+        self._event: Any = t[EVENT](
+            header=t["std_msgs/msg/Header"](stamp=stamp, frame_id=""), kind="", detail=""
         )
+        self._uwb = tuple(
+            UwbMeasurementPacker(frame, radio) for radio, frame in enumerate(UWB_FRAMES, start=1)
+        )
+        self._twist = TwistStampedPacker(BASE_FRAME)
+        self._pose = PoseStampedPacker(WORLD_FRAME)
+        self._tick = TickStatePacker("")
 
     def encode(self, tick: Tick) -> list[tuple[str, bytes]]:
         """Serialize one tick; every message carries the tick's stamp in its header."""
-        sec, nanosec = split_stamp(tick.stamp_ns)
-        store = self._store
-
-        def ser(msg: Any, msgtype: str) -> bytes:
-            return bytes(store.serialize_cdr(msg, msgtype))
-
-        out: list[tuple[str, bytes]] = []
-        for topic, msg, reading in zip(UWB_TOPICS, self._uwb, tick.observation.radios, strict=True):
-            out.append((topic, ser(self._fill_uwb(msg, reading, sec, nanosec), UWB_MEASUREMENT)))
+        sec, nanosec = divmod(tick.stamp_ns, 1_000_000_000)
+        radios = tick.observation.radios
+        out = [
+            (UWB_TOPICS[0], self._uwb[0].pack(sec, nanosec, radios[0])),
+            (UWB_TOPICS[1], self._uwb[1].pack(sec, nanosec, radios[1])),
+        ]
+        twist = self._twist.pack
         if tick.human is not None:
-            out.append((HUMAN_TOPIC, ser(_fill_twist(self._human, tick.human, sec, nanosec), TWIST_STAMPED)))
+            out.append((HUMAN_TOPIC, twist(sec, nanosec, tick.human)))
         if tick.controller is not None:
-            msg = _fill_twist(self._controller, tick.controller, sec, nanosec)
-            out.append((CONTROLLER_TOPIC, ser(msg, TWIST_STAMPED)))
-        out.append(
-            (APPLIED_TOPIC, ser(_fill_twist(self._applied, tick.applied, sec, nanosec), TWIST_STAMPED))
-        )
+            out.append((CONTROLLER_TOPIC, twist(sec, nanosec, tick.controller)))
+        out.append((APPLIED_TOPIC, twist(sec, nanosec, tick.applied)))
         if tick.truth is not None:
-            msg = _fill_pose(self._leader, tick.truth.leader, sec, nanosec)
-            out.append((LEADER_TOPIC, ser(msg, POSE_STAMPED)))
-            out.append(
-                (CHAIR_TOPIC, ser(_fill_pose(self._chair, tick.truth.chair, sec, nanosec), POSE_STAMPED))
-            )
+            out.append((LEADER_TOPIC, self._pose.pack(sec, nanosec, tick.truth.leader)))
+            out.append((CHAIR_TOPIC, self._pose.pack(sec, nanosec, tick.truth.chair)))
         for event in tick.events:
-            out.append((EVENTS_TOPIC, ser(self._fill_event(event, sec, nanosec), EVENT)))
-        out.append((TICK_TOPIC, ser(self._fill_tick(tick, sec, nanosec), TICK_STATE)))
+            out.append((EVENTS_TOPIC, self._encode_event(event, sec, nanosec)))
+        out.append((TICK_TOPIC, self._tick.pack(sec, nanosec, tick)))
         return out
 
-    @staticmethod
-    def _fill_uwb(msg: Any, reading: UwbReading, sec: int, nanosec: int) -> Any:
-        stamp = msg.header.stamp
-        stamp.sec, stamp.nanosec = sec, nanosec
-        msg.range = float(reading.range_m)
-        msg.aoa = float(reading.aoa_rad)
-        msg.range_valid = bool(reading.range_valid)
-        msg.aoa_valid = bool(reading.aoa_valid)
-        msg.age = float(reading.age_s)
-        msg.received.sec, msg.received.nanosec = split_stamp(reading.stamp_ns)
-        return msg
-
-    def _fill_event(self, event: Event, sec: int, nanosec: int) -> Any:
+    def _encode_event(self, event: Event, sec: int, nanosec: int) -> bytes:
         msg = self._event
         msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
         msg.kind = event.kind.value
         msg.detail = event.detail
-        return msg
-
-    def _fill_tick(self, tick: Tick, sec: int, nanosec: int) -> Any:
-        msg = self._tick
-        msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
-        msg.index = int(tick.index)
-        msg.mode = int(tick.mode)
-        msg.flags = flags = int(tick.flags)
-        msg.intervention = bool(flags & _INTERVENTION)  # not tick.intervention: IntFlag ops cost µs
-        msg.human_valid = tick.human is not None
-        msg.human_age = float(tick.human_age_s)
-        msg.controller_valid = tick.controller is not None
-        msg.lateness = float(tick.lateness_s)
-        return msg
-
-
-def _fill_twist(msg: Any, command: Command, sec: int, nanosec: int) -> Any:
-    stamp = msg.header.stamp
-    stamp.sec, stamp.nanosec = sec, nanosec
-    msg.twist.linear.x = float(command.v)
-    msg.twist.angular.z = float(command.omega)
-    return msg
-
-
-def _fill_pose(msg: Any, pose: Pose2D, sec: int, nanosec: int) -> Any:
-    stamp = msg.header.stamp
-    stamp.sec, stamp.nanosec = sec, nanosec
-    position, orientation = msg.pose.position, msg.pose.orientation
-    position.x, position.y = float(pose.x), float(pose.y)
-    _, _, orientation.z, orientation.w = yaw_to_quaternion(float(pose.yaw))
-    return msg
+        return bytes(self._store.serialize_cdr(msg, EVENT))
 
 
 __all__ = [
