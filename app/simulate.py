@@ -80,6 +80,7 @@ class SimulationResult:
     scenario: str
     controller: str
     seed: int
+    realtime: bool
 
     @property
     def speedup(self) -> float:
@@ -93,18 +94,22 @@ class SimulationResult:
 
     def describe(self) -> str:
         flags = ", ".join(f"{k.lower()} {v}" for k, v in sorted(self.flag_counts.items())) or "none"
-        return "\n".join(
-            [
-                f"recorded {self.path} ({self.bytes_written / 1e6:.2f} MB, {self.messages} messages)",
-                f"  scenario {self.scenario}, controller {self.controller}, seed {self.seed}",
-                f"  {self.ticks} ticks = {self.simulated_s:.1f} s simulated in {self.wall_s:.2f} s wall "
-                f"({self.speedup:.0f}x)",
-                f"  distance to leader: mean {self.distance_mean_m:.2f} m, "
-                f"min {self.distance_min_m:.2f} m, max {self.distance_max_m:.2f} m",
-                f"  mean forward speed {self.speed_mean_mps:.2f} m/s; safety flags (ticks): {flags}",
-                f"  loop lateness p50 {self.lateness_ms['p50']:.2f} ms, p99 {self.lateness_ms['p99']:.2f} ms",
-            ]
-        )
+        lines = [
+            f"recorded {self.path} ({self.bytes_written / 1e6:.2f} MB, {self.messages} messages)",
+            f"  scenario {self.scenario}, controller {self.controller}, seed {self.seed}",
+            f"  {self.ticks} ticks = {self.simulated_s:.1f} s simulated in {self.wall_s:.2f} s wall "
+            f"({self.speedup:.0f}x)",
+            f"  distance to leader: mean {self.distance_mean_m:.2f} m, "
+            f"min {self.distance_min_m:.2f} m, max {self.distance_max_m:.2f} m",
+            f"  mean forward speed {self.speed_mean_mps:.2f} m/s; safety flags (ticks): {flags}",
+        ]
+        if self.realtime:
+            late = self.lateness_ms
+            lines.append(
+                f"  loop lateness p50 {late['p50']:.2f} ms, "
+                f"p99 {late['p99']:.2f} ms, max {late['max']:.2f} ms"
+            )
+        return "\n".join(lines)
 
 
 def session_metadata(config: SimulateConfig, sim: SimConfig, duration_s: float) -> dict[str, str]:
@@ -196,6 +201,7 @@ def run_simulation(config: SimulateConfig, progress: bool = False) -> Simulation
         scenario=config.scenario,
         controller=config.controller,
         seed=config.seed,
+        realtime=config.realtime,
     )
 
 
