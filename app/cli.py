@@ -89,6 +89,13 @@ def _build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--realtime", action="store_true", help="run at 50 Hz wall time instead of at once")
     sim.add_argument("--name", default=None, help="session name (default: the file's stem)")
     sim.add_argument("--notes", default="", help="operator notes stored in the session")
+    sim.add_argument(
+        "--baseline-config",
+        type=Path,
+        default=None,
+        metavar="GAINS.json",
+        help="the baseline controller's gains as a JSON object (default: the built-in gains)",
+    )
     sim.add_argument("--overwrite", action="store_true", help="replace FILE if it exists")
     _add_json(sim)
 
@@ -123,9 +130,14 @@ def _check_output(path: Path, overwrite: bool) -> None:
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
+    from app.controllers.baseline import BaselineConfig
     from app.simulate import SimulateConfig, run_simulation
 
     _check_output(args.out, args.overwrite)
+    try:
+        gains = BaselineConfig.from_json(args.baseline_config) if args.baseline_config else BaselineConfig()
+    except (ValueError, OSError) as exc:
+        raise BadInputError(str(exc)) from exc
     if args.overwrite:
         args.out.unlink(missing_ok=True)
     config = SimulateConfig(
@@ -137,6 +149,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         realtime=args.realtime,
         session_name=args.name or args.out.stem,
         notes=args.notes,
+        baseline=gains,
     )
     try:
         result = run_simulation(config, progress=not args.json)

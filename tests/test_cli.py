@@ -61,6 +61,31 @@ def test_simulate_json_prints_one_object(tmp_path: Path):
     assert out.stat().st_size == result["bytes_written"]
 
 
+def test_baseline_gains_come_from_a_config_file(tmp_path: Path):
+    gains = tmp_path / "gains.json"
+    gains.write_text('{"follow_distance_m": 2.6}')
+    out = tmp_path / "far.mcap"
+    done = followme(
+        "simulate", "--scenario", "line", "--controller", "baseline", "--baseline-config", str(gains),
+        "--out", str(out), "--json",
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert one_json_object(done.stdout)["distance_mean_m"] > 2.5
+    info = one_json_object(followme("info", str(out), "--json").stdout)
+    assert json.loads(info["metadata"]["baseline_gains"])["follow_distance_m"] == 2.6
+    gains.write_text('{"folow_distance_m": 2.6}')
+    bad = followme(
+        "simulate",
+        "--controller",
+        "baseline",
+        "--baseline-config",
+        str(gains),
+        "--out",
+        str(tmp_path / "b.mcap"),
+    )
+    assert bad.returncode == 2 and "folow_distance_m" in bad.stderr
+
+
 def test_info_reads_the_summary(eight: Path):
     done = followme("info", str(eight), "--json")
     assert done.returncode == 0, done.stderr
