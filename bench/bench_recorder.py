@@ -100,6 +100,31 @@ def bench_rosbags_write(ticks: Sequence[Tick], folder: Path) -> Throughput:
     return Throughput("rosbags.rosbag2.Writer (mcap, none)", messages, elapsed, size)
 
 
+def bench_rosbags_objects_write(ticks: Sequence[Tick], folder: Path) -> Throughput:
+    """What a rosbags user does end to end: message objects → ``serialize_cdr`` → rosbag2 ``Writer``.
+
+    The message objects are built before the clock starts (decoded from the same CDR), so this times
+    serialization + storage, the same work ``SessionWriter`` does from a ``Tick``.
+    """
+    store, encoder = typestore(), TickEncoder()
+    spec = {t.name: t.msgtype for t in TOPICS}
+    objects = [
+        [(topic, store.deserialize_cdr(data, spec[topic])) for topic, data in encoder.encode(tick)]
+        for tick in ticks
+    ]
+    messages = 0
+    start = time.perf_counter()
+    with RosbagsWriter(folder, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        connections = {t.name: writer.add_connection(t.name, t.msgtype, typestore=store) for t in TOPICS}
+        for tick, tick_objects in zip(ticks, objects, strict=True):
+            for topic, msg in tick_objects:
+                writer.write(connections[topic], tick.stamp_ns, bytes(store.serialize_cdr(msg, spec[topic])))
+                messages += 1
+    elapsed = time.perf_counter() - start
+    size = sum(p.stat().st_size for p in folder.iterdir())
+    return Throughput("rosbags serialize_cdr + rosbag2.Writer", messages, elapsed, size)
+
+
 def bench_read_followme(path: Path, messages: int) -> Throughput:
     start = time.perf_counter()
     arrays = read_session(path)
@@ -216,6 +241,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     for name in ("followme.mcap", "followme-none.mcap", "rt.mcap"):
         (folder / name).unlink(missing_ok=True)
     shutil.rmtree(folder / "rosbags", ignore_errors=True)
+    shutil.rmtree(folder / "rosbags-objects", ignore_errors=True)
     try:
         print(f"python {sys.version.split()[0]}, {os.cpu_count()} CPUs; {args.ticks} ticks", flush=True)
         ticks = make_ticks(args.ticks)
@@ -224,8 +250,13 @@ def main(argv: Sequence[str] | None = None) -> int:
             bench_followme_write(ticks, folder / "followme.mcap"),
             bench_followme_write(ticks, folder / "followme-none.mcap", compression="none"),
             bench_rosbags_write(ticks, folder / "rosbags"),
+            bench_rosbags_objects_write(ticks, folder / "rosbags-objects"),
         ]
-        print("\nWriting the same ticks (same CDR messages):\n" + _table(writes), flush=True)
+        print(
+            "\nWriting the same ticks (rows 1-3: storage of the same CDR bytes; row 4: a rosbags user's "
+            "serialize + store, the work SessionWriter does from a Tick):\n" + _table(writes),
+            flush=True,
+        )
         reads = [
             bench_read_followme(folder / "followme.mcap", writes[0].messages),
             bench_read_rosbags(folder / "followme.mcap"),
