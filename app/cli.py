@@ -48,6 +48,13 @@ def _non_negative_int(text: str) -> int:
     return value
 
 
+def _positive_int(text: str) -> int:
+    value = _non_negative_int(text)
+    if value == 0:
+        raise argparse.ArgumentTypeError("must be >= 1")
+    return value
+
+
 def _add_json(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--json", action="store_true", help="print exactly one JSON object on stdout (logs go to stderr)"
@@ -102,6 +109,39 @@ def _build_parser() -> argparse.ArgumentParser:
     info = sub.add_parser("info", help="summarise a session file (fast: reads the summary only)")
     info.add_argument("file", type=Path, metavar="FILE.mcap")
     _add_json(info)
+
+    tr = sub.add_parser(
+        "train",
+        help="train a policy on recorded sessions",
+        description="Train an MLP, LSTM or SVM on the human-driven ticks of the sessions (manual, "
+        "shadow, interventions); prints train and test MSE and writes a checkpoint directory.",
+    )
+    tr.add_argument("sessions", type=Path, nargs="+", metavar="SESSION.mcap")
+    tr.add_argument("--model", choices=["mlp", "lstm", "svm"], default="lstm")
+    tr.add_argument("--inputs", choices=["R", "A", "RA"], default="RA", help="R: ranges, A: angles, RA: both")
+    tr.add_argument("--out", type=Path, required=True, metavar="CKPT", help="checkpoint directory to write")
+    tr.add_argument(
+        "--preset", choices=["default", "paper"], default="default", help="paper: MSE, Adam, lr 0.1"
+    )
+    tr.add_argument("--epochs", type=_positive_int, default=None, help="cap on epochs (torch models)")
+    tr.add_argument("--seed", type=_non_negative_int, default=0)
+    tr.add_argument("--window", type=_positive_int, default=None, help="ticks per window (LSTM: 100)")
+    tr.add_argument("--overwrite", action="store_true", help="replace CKPT if it exists")
+    _add_json(tr)
+
+    t1 = sub.add_parser(
+        "table1",
+        help="reproduce the paper's Table I (offline MSE) in the simulator",
+        description="Record the paper's demonstration set in the simulator and train every model x "
+        "input set of Table I over several seeds; writes DIR/table1.md and DIR/table1.json.",
+    )
+    t1.add_argument("--out", type=Path, required=True, metavar="DIR")
+    t1.add_argument("--iterations", type=_positive_int, default=10)
+    t1.add_argument("--preset", choices=["default", "paper"], default="default")
+    t1.add_argument("--demo-seed", type=_non_negative_int, default=0)
+    t1.add_argument("--demo-duration", type=_positive_float, default=110.0, metavar="SECONDS")
+    t1.add_argument("--epochs", type=_positive_int, default=None, help="cap on epochs (quick looks)")
+    _add_json(t1)
 
     rec = sub.add_parser("recover", help="rebuild a readable, indexed session from a truncated file")
     rec.add_argument("src", type=Path, metavar="IN.mcap")
@@ -178,10 +218,77 @@ def _cmd_recover(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _cmd_train(args: argparse.Namespace) -> int:
+    from trainer.checkpoint import save_checkpoint
+    from trainer.config import TrainConfig
+    from trainer.progress import tqdm_progress
+    from trainer.train import train
+
+    if args.out.exists() and not args.overwrite:
+        raise BadInputError(f"{args.out} exists; pass --overwrite to replace it")
+    try:
+        config = TrainConfig(
+            model=args.model,
+            inputs=args.inputs,
+            preset=args.preset,
+            seed=args.seed,
+            epochs=args.epochs,
+            window=args.window,
+        )
+    except ValueError as exc:
+        raise BadInputError(str(exc)) from exc
+    bar = tqdm_progress(f"{args.model} {args.inputs}")
+    try:
+        result = train(args.sessions, config, progress=bar)
+    finally:
+        bar.close()
+    path = save_checkpoint(result, args.out, overwrite=args.overwrite)
+    payload = {**result.as_dict(), "checkpoint": str(path)}
+    text = (
+        f"trained {args.model.upper()} on {args.inputs} ({result.config.preset} preset) "
+        f"in {result.seconds:.1f} s: "
+        f"{result.n_train} train / {result.n_test} test pairs, {result.epochs_run} epochs\n"
+        f"  train MSE {result.train_mse:.4f}  test MSE {result.test_mse:.4f}  "
+        f"(v {result.test_mse_v:.4f}, omega {result.test_mse_omega:.4f}; "
+        f"mean predictor {result.mean_predictor_test_mse:.4f})\n"
+        f"  demonstrations' mean following distance {result.mean_following_distance_m:.2f} m\n"
+        f"  checkpoint: {path}"
+    )
+    _emit(args, payload, text)
+    return EXIT_OK
+
+
+def _cmd_table1(args: argparse.Namespace) -> int:
+    from app.experiments.table1 import Table1Config, format_table1, run_table1
+
+    config = Table1Config(
+        out=args.out,
+        iterations=args.iterations,
+        preset=args.preset,
+        demo_seed=args.demo_seed,
+        demo_duration_s=args.demo_duration,
+        epochs=args.epochs,
+    )
+    runs = len(config.rows) * config.iterations
+    from tqdm import tqdm
+
+    with tqdm(total=runs, unit="run", leave=False) as bar:
+
+        def step(label: str) -> None:
+            bar.set_description(label)
+            bar.update(1)
+
+        report = run_table1(config, on_run=step)
+    _emit(args, report, format_table1(report) + f"\nwrote {args.out / 'table1.md'} and table1.json")
+    return EXIT_OK
+
+
 _COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
     "simulate": _cmd_simulate,
     "info": _cmd_info,
     "recover": _cmd_recover,
+    "train": _cmd_train,
+    "table1": _cmd_table1,
 }
 
 
@@ -212,8 +319,16 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         if isinstance(exc, SessionError | FileNotFoundError | IsADirectoryError | PermissionError):
             return _fail(args, str(exc), EXIT_BAD_INPUT)
+        if _is_trainer_input_error(exc):
+            return _fail(args, str(exc), EXIT_BAD_INPUT)
         logging.getLogger("followme").debug("failure", exc_info=True)
         return _fail(args, f"{type(exc).__name__}: {exc}", EXIT_FAILURE)
+
+
+def _is_trainer_input_error(exc: Exception) -> bool:
+    """A bad dataset or checkpoint is bad input; checked without importing the trainer if unused."""
+    errors = sys.modules.get("trainer.errors")
+    return errors is not None and isinstance(exc, errors.DatasetError | errors.CheckpointError)
 
 
 def _fail(args: argparse.Namespace, message: str, code: int) -> int:
