@@ -22,7 +22,10 @@ class TickTime:
     now_s: float
     """Seconds since the clock started (real elapsed time, or index × period when simulated)."""
     stamp_ns: int
-    """Wall-clock time of the tick (Unix epoch, ns): the log time of everything recorded for it."""
+    """The tick's slot on the grid as wall-clock time (Unix epoch, ns): start + index × period. It is
+    the log time of everything recorded for the tick; how late the tick really ran is ``lateness_s``.
+    Stamping the slot, not the moment, keeps recorded ticks exactly one period apart unless slots were
+    skipped, so a late tick never looks like a gap in the recording."""
     lateness_s: float
     """How long after its deadline the tick started (0 when simulated)."""
     skipped: int = 0
@@ -83,4 +86,5 @@ class RealTimeClock:
             self._index += skipped
             deadline += skipped * self.period_s
         now_s = now - self._start
-        return TickTime(self._index, now_s, self._epoch_ns + round(now_s * 1e9), now - deadline, skipped)
+        stamp_ns = self._epoch_ns + round(self._index * self.period_s * 1e9)
+        return TickTime(self._index, now_s, stamp_ns, now - deadline, skipped)

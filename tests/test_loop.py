@@ -258,4 +258,5 @@ def test_real_time_clock_keeps_the_grid_and_skips_overruns():
     late = clock.tick()
     assert late.skipped >= 2
     assert late.index >= 12
+    assert late.stamp_ns - first.stamp_ns == late.index * 10_000_000, "stamps sit on the tick grid"
     assert 0.0 <= late.lateness_s < 0.01

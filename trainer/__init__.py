@@ -4,7 +4,8 @@ The layers, lowest first (nothing imports a layer above it; ``trainer`` reads ``
 
 ``errors``         ``DatasetError``, ``CheckpointError``, ``TrainingCancelledError``
 ``features``       input sets R / A / RA, feature order, the usability rule, mirroring
-``dataset``        sessions → (window, human command) pairs; segments, padding, drop report
+``segments``       gaps and dropouts: where windows may not reach across
+``dataset``        sessions → (window, human command) pairs; padding, drop report
 ``split``          chronological train / test split with a window's gap; the leaky random split
 ``normalization``  per-feature / per-output standardisation fitted on training pairs
 ``policies``       the model families ``mlp``, ``lstm``, ``svm``: config, training, numpy inference

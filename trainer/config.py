@@ -1,0 +1,221 @@
+"""``TrainConfig``: everything that defines a training run, and the two presets.
+
+A run is fully described by its resolved config (stored in the checkpoint, like robomimic's config
+beside each model), so any result can be re-run from its folder. Fields left ``None`` take the
+preset's value when :meth:`TrainConfig.resolved` is called.
+
+The presets, both honest:
+
+``paper``
+    What the paper states and nothing more: MSE loss, Adam, learning rate 0.1, 32 units, a 2 s window
+    for the LSTM; batch 64 and 50 epochs (the paper gives neither; these are the usual values, and what
+    ``shared/MEASURED.md`` timed), no augmentation, no regularisation, no early stopping. The SVM gets
+    scikit-learn's defaults (C 1, epsilon 0.1, gamma "scale"). Inputs and outputs are still normalized
+    (the paper says "no additional preprocessing"; the scale is part of the model, stored with it, and
+    on raw metres and radians at learning rate 0.1 the networks train about twice as badly).
+``default``
+    What trains better on demonstrations of this size (``MEASURED.md``, "Learning follow-me"): AdamW at
+    3e-3 with weight decay 1e-4, gradient clipping, mild Gaussian input noise (0.05 in normalized units),
+    left-right mirroring of the training demos, and early stopping on a validation stretch held back at
+    the end of the training time (patience 10 epochs, best weights restored).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from typing import Any, Literal, get_args
+
+from trainer.dataset import DatasetConfig
+from trainer.features import DEFAULT_MAX_UWB_AGE_S, InputSet, check_input_set
+from trainer.policies import (
+    LSTMConfig,
+    MLPConfig,
+    ModelConfig,
+    ModelName,
+    SVMConfig,
+    check_model,
+    model_config_from_dict,
+)
+
+PresetName = Literal["default", "paper"]
+PRESETS: tuple[PresetName, ...] = get_args(PresetName)
+SplitName = Literal["chronological", "random"]
+OptimizerName = Literal["adam", "adamw"]
+LSTM_WINDOW = 100
+"""The paper's window: 2 s at 50 Hz."""
+
+
+@dataclass(frozen=True)
+class OptimConfig:
+    """How a torch model (MLP, LSTM) is fitted."""
+
+    optimizer: OptimizerName = "adamw"
+    lr: float = 3e-3
+    weight_decay: float = 1e-4
+    batch_size: int = 64
+    max_epochs: int = 60
+    patience: int | None = 10
+    """Early stopping: stop after this many epochs without a better validation loss, keep the best
+    weights. ``None``: no validation part, train all ``max_epochs``."""
+    val_fraction: float = 0.15
+    """Share of the training time, at its end, held back for early stopping (with a window's gap)."""
+    input_noise_std: float = 0.05
+    """Gaussian noise added to normalized training inputs, fresh every batch (0: none)."""
+    grad_clip: float | None = 1.0
+    """Largest gradient norm per step (``None``: no clipping)."""
+
+    def __post_init__(self) -> None:
+        if self.optimizer not in get_args(OptimizerName):
+            raise ValueError(f"optimizer must be adam or adamw, got {self.optimizer!r}")
+        if not (math.isfinite(self.lr) and self.lr > 0):
+            raise ValueError(f"lr must be > 0, got {self.lr}")
+        if self.batch_size < 1 or self.max_epochs < 1:
+            raise ValueError("batch_size and max_epochs must be >= 1")
+        if self.patience is not None and self.patience < 1:
+            raise ValueError(f"patience must be >= 1 or None, got {self.patience}")
+        if not 0.0 <= self.val_fraction < 1.0:
+            raise ValueError(f"val_fraction must be in [0, 1), got {self.val_fraction}")
+        if self.patience is not None and self.val_fraction <= 0:
+            raise ValueError("early stopping (patience) needs a validation part: val_fraction > 0")
+
+
+PAPER_OPTIM = OptimConfig(
+    optimizer="adam",
+    lr=0.1,
+    weight_decay=0.0,
+    batch_size=64,
+    max_epochs=50,
+    patience=None,
+    val_fraction=0.0,
+    input_noise_std=0.0,
+    grad_clip=None,
+)
+DEFAULT_OPTIM = OptimConfig()
+PAPER_SVM = SVMConfig(C=1.0, epsilon=0.1)
+DEFAULT_SVM = SVMConfig(C=3.0, epsilon=0.1)
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """One training run. ``TrainConfig(model="mlp", inputs="R", preset="paper")`` reads as it sounds."""
+
+    model: ModelName = "lstm"
+    inputs: InputSet = "RA"
+    preset: PresetName = "default"
+    window: int | None = None
+    """Ticks per window; ``None``: 100 (2 s) for the LSTM, 1 (the current tick) for MLP and SVM."""
+    seed: int = 0
+    epochs: int | None = None
+    """Overrides the preset's ``max_epochs`` (torch models)."""
+    test_fraction: float = 0.2
+    test_blocks: int = 1
+    """The chronological split cuts each session into this many blocks, each ending in a test part."""
+    split: SplitName = "chronological"
+    """``random`` exists to show that it leaks (``trainer.split``); never report its test error."""
+    mirror: bool | None = None
+    """Left-right mirrored copies of the training pairs; ``None``: the preset's (default on, paper off)."""
+    intervention_weight: float = 1.0
+    """Weight of intervention pairs relative to the others (> 1: intervention-weighted retraining)."""
+    max_uwb_age_s: float = DEFAULT_MAX_UWB_AGE_S
+    max_human_age_s: float = 0.25
+    max_hold_s: float = 0.3
+    gap_factor: float = 1.5
+    """A stamp step over this many tick periods is a gap (see :mod:`trainer.segments`)."""
+    mlp: MLPConfig = field(default_factory=MLPConfig)
+    lstm: LSTMConfig = field(default_factory=LSTMConfig)
+    svm: SVMConfig | None = None
+    """``None``: the preset's."""
+    optim: OptimConfig | None = None
+    """``None``: the preset's."""
+
+    def __post_init__(self) -> None:
+        check_model(self.model)
+        check_input_set(self.inputs)
+        if self.preset not in PRESETS:
+            raise ValueError(f"unknown preset {self.preset!r}; expected one of {', '.join(PRESETS)}")
+        if self.split not in get_args(SplitName):
+            raise ValueError(f"split must be chronological or random, got {self.split!r}")
+        if not 0.0 < self.test_fraction < 1.0:
+            raise ValueError(f"test_fraction must be in (0, 1), got {self.test_fraction}")
+        if self.window is not None and self.window < 1:
+            raise ValueError(f"window must be >= 1, got {self.window}")
+        if self.epochs is not None and self.epochs < 1:
+            raise ValueError(f"epochs must be >= 1, got {self.epochs}")
+        if not (math.isfinite(self.intervention_weight) and self.intervention_weight >= 0):
+            raise ValueError(f"intervention_weight must be >= 0, got {self.intervention_weight}")
+
+    def resolved(self) -> TrainConfig:
+        """This config with every ``None`` replaced by the preset's value."""
+        paper = self.preset == "paper"
+        optim = self.optim or (PAPER_OPTIM if paper else DEFAULT_OPTIM)
+        if self.epochs is not None:
+            optim = replace(optim, max_epochs=self.epochs)
+        return replace(
+            self,
+            window=self.window if self.window is not None else (LSTM_WINDOW if self.model == "lstm" else 1),
+            epochs=optim.max_epochs,
+            mirror=self.mirror if self.mirror is not None else not paper,
+            svm=self.svm or (PAPER_SVM if paper else DEFAULT_SVM),
+            optim=optim,
+        )
+
+    @property
+    def model_config(self) -> ModelConfig:
+        if self.model == "mlp":
+            return self.mlp
+        if self.model == "lstm":
+            return self.lstm
+        return self.svm or (PAPER_SVM if self.preset == "paper" else DEFAULT_SVM)
+
+    def dataset_config(self) -> DatasetConfig:
+        r = self.resolved()
+        assert r.window is not None
+        return DatasetConfig(
+            inputs=r.inputs,
+            window=r.window,
+            max_uwb_age_s=r.max_uwb_age_s,
+            max_human_age_s=r.max_human_age_s,
+            max_hold_s=r.max_hold_s,
+            gap_factor=r.gap_factor,
+        )
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-ready (``dataclasses.asdict``); :meth:`from_dict` reads it back."""
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> TrainConfig:
+        """Rebuild from :meth:`as_dict`; ``ValueError`` on unknown keys or bad values."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - names)
+        if unknown:
+            raise ValueError(f"unknown TrainConfig keys: {', '.join(unknown)}")
+        values = dict(data)
+        model = check_model(str(values.get("model", "lstm")))
+        for name, fam in (("mlp", "mlp"), ("lstm", "lstm"), ("svm", "svm")):
+            if isinstance(values.get(name), Mapping):
+                values[name] = model_config_from_dict(fam, values[name])  # type: ignore[arg-type]
+        if isinstance(values.get("optim"), Mapping):
+            optim_names = {f.name for f in dataclasses.fields(OptimConfig)}
+            extra = sorted(set(values["optim"]) - optim_names)
+            if extra:
+                raise ValueError(f"unknown OptimConfig keys: {', '.join(extra)}")
+            values["optim"] = OptimConfig(**values["optim"])
+        values["model"] = model
+        return cls(**values)
+
+
+__all__ = [
+    "DEFAULT_OPTIM",
+    "DEFAULT_SVM",
+    "LSTM_WINDOW",
+    "PAPER_OPTIM",
+    "PAPER_SVM",
+    "PRESETS",
+    "OptimConfig",
+    "PresetName",
+    "TrainConfig",
+]

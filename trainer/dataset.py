@@ -1,0 +1,382 @@
+"""From session files to (observation window, human command) pairs.
+
+Which ticks become pairs
+    The ticks on which a human drove: every ``manual`` and ``shadow`` tick, and the intervention ticks
+    of ``autonomous`` and ``baseline`` (the operator took over: a correction, HG-DAgger style). The
+    tick must carry an operator command that is finite and fresh (no older than ``max_human_age_s``,
+    the loop's watchdog: an older command is what the operator did *before*, not a reaction to this
+    observation), and its observation must be usable (:mod:`trainer.features`). Every other tick is
+    left out, and each left-out tick is counted under exactly one reason (:class:`SessionReport`), so
+    ``ticks == pairs + sum(dropped)``.
+
+Segments and windows
+    A model sees a *window*: the feature vectors of the last ``window`` ticks up to and including the
+    pair's tick (1 for the MLP and SVM by default, 100 = 2 s for the LSTM), oldest first. Windows are
+    cut from *segments*: runs of consecutive recorded ticks. A segment ends
+
+    * at a gap in the recording (a tick index that is not the previous one plus 1, or a stamp step
+      over ``gap_factor`` = 1.5 tick periods: the loop skipped ticks or the recording paused),
+    * at the session's end (windows never join two files),
+    * at a run of unusable observations longer than ``max_hold_s`` (0.3 s, 15 ticks).
+
+    A shorter run of unusable ticks stays inside its segment with the last usable feature vector held
+    over it (those ticks are not pairs themselves). This is what the runtime policy does with a short
+    dropout, so the model trains on what it will see; after a longer one the policy stops the chair
+    and starts afresh, like a new segment here. ``max_hold_s=0`` makes any unusable tick end its
+    segment. The ticks of the context may have been driven by anyone (a policy's ticks before an
+    intervention are context too): only the last tick of a window must be a pair.
+
+    At the start of a segment a window reaches back before the first tick: it is **padded by
+    repeating the segment's first feature vector**, exactly as the policy fills its buffer with the
+    first observation after a reset. So every pair has a window, and early ticks are not lost.
+
+Nothing here normalizes or splits: :mod:`trainer.normalization` and :mod:`trainer.split` do.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+
+from recorder.arrays import SessionArrays
+from recorder.errors import SessionError
+from recorder.model import TICK_PERIOD_S, Mode
+from recorder.reader import read_session
+from trainer.errors import DatasetError
+from trainer.features import (
+    DEFAULT_MAX_UWB_AGE_S,
+    DROP_REASONS,
+    FEATURES,
+    InputSet,
+    check_input_set,
+    feature_matrix,
+    following_distance,
+    mounts_symmetric,
+    usable_mask,
+    uses_angles,
+)
+from trainer.segments import continuity_breaks, segment_features
+
+F32 = npt.NDArray[np.float32]
+F64 = npt.NDArray[np.float64]
+I64 = npt.NDArray[np.int64]
+BoolArray = npt.NDArray[np.bool_]
+
+PAIR_REASONS = ("not_human_driven", "no_human_command", "stale_human_command", "nonfinite_command")
+"""Why a tick is not a pair although its observation may be fine, checked before :data:`DROP_REASONS`."""
+
+
+@dataclass(frozen=True)
+class DatasetConfig:
+    """How ticks become pairs and windows (stored in every checkpoint; the policy applies the same)."""
+
+    inputs: InputSet = "RA"
+    window: int = 1
+    """Ticks per window, the pair's own tick last. 1: the current observation only."""
+    max_uwb_age_s: float = DEFAULT_MAX_UWB_AGE_S
+    max_human_age_s: float = 0.25
+    max_hold_s: float = 0.3
+    """Longest run of unusable observations held over inside a segment (the policy holds as long)."""
+    gap_factor: float = 1.5
+
+    def __post_init__(self) -> None:
+        check_input_set(self.inputs)
+        if not (isinstance(self.window, int) and self.window >= 1):
+            raise ValueError(f"window must be an integer >= 1, got {self.window!r}")
+        for name in ("max_uwb_age_s", "max_human_age_s", "max_hold_s", "gap_factor"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+
+    @property
+    def hold_ticks(self) -> int:
+        return math.floor(self.max_hold_s / TICK_PERIOD_S + 1e-9)
+
+    @property
+    def features(self) -> tuple[str, ...]:
+        return FEATURES[self.inputs]
+
+
+@dataclass
+class SessionReport:
+    """What one session gave: ticks, pairs, and every left-out tick under one reason."""
+
+    path: str
+    name: str
+    ticks: int
+    pairs: int
+    interventions: int
+    """Pairs that are interventions."""
+    segments: int
+    dropped: dict[str, int]
+    """Per reason (:data:`PAIR_REASONS` then :data:`DROP_REASONS`), ticks left out."""
+    duration_s: float
+    mean_following_distance_m: float
+    """Mean ``(r1 + r2) / 2`` over the pairs (NaN without pairs)."""
+    truncated: bool = False
+
+    def as_dict(self) -> dict[str, object]:
+        return {
+            "path": self.path,
+            "name": self.name,
+            "ticks": self.ticks,
+            "pairs": self.pairs,
+            "interventions": self.interventions,
+            "segments": self.segments,
+            "dropped": dict(self.dropped),
+            "duration_s": self.duration_s,
+            "mean_following_distance_m": _json_float(self.mean_following_distance_m),
+            "truncated": self.truncated,
+        }
+
+
+@dataclass(eq=False)
+class SessionData:
+    """One session's features (per tick) and pairs (per pair). Rows index the session's ticks."""
+
+    path: str
+    name: str
+    features: F32
+    """``(ticks, F)`` raw features; an unusable tick inside a segment holds the last usable vector,
+    a tick in no segment is NaN."""
+    segment_start: I64
+    """First row of each tick's segment, -1 for a tick in none."""
+    rows: I64
+    """Row of each pair."""
+    target: F32
+    """``(pairs, 2)``: the operator's ``(v, omega)``."""
+    t: F64
+    """Seconds since the session's first tick."""
+    stamp_ns: I64
+    intervention: BoolArray
+    mode: npt.NDArray[np.int8]
+    distance: F64
+    """``(r1 + r2) / 2`` of each pair: the demonstrated following distance."""
+    report: SessionReport
+    mirror_ok: bool | None
+    """Radio mounts symmetric (see :func:`trainer.features.mounts_symmetric`); ``None``: unknown."""
+
+
+@dataclass(eq=False)
+class Dataset:
+    """All pairs of some sessions, flat: pair ``k`` is row ``row[k]`` of ``sessions[session[k]]``."""
+
+    config: DatasetConfig
+    sessions: list[SessionData]
+    session: I64
+    row: I64
+    target: F32
+    t: F64
+    intervention: BoolArray
+    weight: F64 = field(default_factory=lambda: np.empty(0))
+    """Per pair, default 1. A weight scales the pair's squared error; 0 leaves it out entirely."""
+
+    def __post_init__(self) -> None:
+        if len(self.weight) == 0 and len(self.row):
+            self.weight = np.ones(len(self.row))
+
+    def __len__(self) -> int:
+        return int(self.row.shape[0])
+
+    @property
+    def n_features(self) -> int:
+        return len(self.config.features)
+
+    def window_rows(self, idx: npt.ArrayLike) -> I64:
+        """``(n, window)``: the session rows each pair's window reads, oldest first (padding repeats)."""
+        ix = np.asarray(idx, dtype=np.int64)
+        w = self.config.window
+        out = np.empty((len(ix), w), dtype=np.int64)
+        offsets = np.arange(w - 1, -1, -1, dtype=np.int64)
+        for s in np.unique(self.session[ix]):
+            sel = self.session[ix] == s
+            rows = self.row[ix[sel]]
+            starts = self.sessions[int(s)].segment_start[rows]
+            out[sel] = np.maximum(rows[:, None] - offsets[None, :], starts[:, None])
+        return out
+
+    def windows(self, idx: npt.ArrayLike) -> F32:
+        """``(n, window, F)`` raw (unnormalized) feature windows of the pairs ``idx``."""
+        ix = np.asarray(idx, dtype=np.int64)
+        rows = self.window_rows(ix)
+        out = np.empty((len(ix), self.config.window, self.n_features), dtype=np.float32)
+        for s in np.unique(self.session[ix]):
+            sel = self.session[ix] == s
+            out[sel] = self.sessions[int(s)].features[rows[sel]]
+        return out
+
+    def subset(self, idx: npt.ArrayLike) -> Dataset:
+        """The pairs ``idx`` only (same sessions, so windows still read the full recordings)."""
+        ix = np.asarray(idx, dtype=np.int64)
+        return Dataset(
+            config=self.config,
+            sessions=self.sessions,
+            session=self.session[ix],
+            row=self.row[ix],
+            target=self.target[ix],
+            t=self.t[ix],
+            intervention=self.intervention[ix],
+            weight=self.weight[ix],
+        )
+
+    def reports(self) -> list[SessionReport]:
+        return [s.report for s in self.sessions]
+
+    def dropped(self) -> dict[str, int]:
+        """Left-out ticks per reason, summed over the sessions."""
+        total = dict.fromkeys((*PAIR_REASONS, *DROP_REASONS), 0)
+        for s in self.sessions:
+            for k, v in s.report.dropped.items():
+                total[k] += v
+        return total
+
+    def mean_following_distance(self, idx: npt.ArrayLike | None = None) -> float:
+        """Mean ``(r1 + r2) / 2`` over the pairs ``idx`` (all pairs by default)."""
+        ix = np.arange(len(self)) if idx is None else np.asarray(idx, dtype=np.int64)
+        if not len(ix):
+            return math.nan
+        values = []
+        for s in np.unique(self.session[ix]):
+            data = self.sessions[int(s)]
+            rows = self.row[ix[self.session[ix] == s]]
+            values.append(data.distance[np.searchsorted(data.rows, rows)])
+        return float(np.mean(np.concatenate(values)))
+
+
+def _json_float(x: float) -> float | None:
+    return x if math.isfinite(x) else None
+
+
+def load_session(path: str | os.PathLike[str], config: DatasetConfig) -> SessionData:
+    """Read one session file and cut it into segments and pairs (see the module docstring)."""
+    name = os.fspath(path)
+    try:
+        arrays = read_session(name)
+    except SessionError as exc:
+        raise DatasetError(name, f"not a usable session: {exc.cause}") from exc
+    except OSError as exc:
+        raise DatasetError(name, f"cannot read the file: {exc.strerror or exc}") from exc
+    return session_data(arrays, config)
+
+
+def session_data(arrays: SessionArrays, config: DatasetConfig) -> SessionData:
+    """:func:`load_session` on arrays already in memory."""
+    path = arrays.path
+    n = len(arrays)
+    if n == 0:
+        raise DatasetError(path, "the session has no ticks")
+    if np.isnan(arrays.uwb_age).all():
+        raise DatasetError(path, "the session has no UWB readings (/uwb/1 and /uwb/2 are empty)")
+    if not arrays.range_valid.any():
+        raise DatasetError(path, "no tick has a valid UWB range; every input set needs the ranges")
+    if uses_angles(config.inputs) and not arrays.aoa_valid.any():
+        raise DatasetError(
+            path,
+            f"input set {config.inputs} needs angles of arrival, but no tick has a valid angle "
+            "(a range-only recording?); train with inputs R",
+        )
+    usable, reasons = usable_mask(arrays, config.inputs, config.max_uwb_age_s)
+    raw = feature_matrix(arrays, config.inputs)
+    breaks = continuity_breaks(arrays.stamp_ns, arrays.index, config.gap_factor)
+    features, segment_start = segment_features(usable, breaks, raw, config.hold_ticks)
+
+    mode = arrays.mode
+    human_driven = np.isin(mode, (Mode.MANUAL, Mode.SHADOW)) | (
+        np.isin(mode, (Mode.AUTONOMOUS, Mode.BASELINE)) & arrays.intervention
+    )
+    with np.errstate(invalid="ignore"):
+        fresh = np.isfinite(arrays.human_age) & (arrays.human_age <= config.max_human_age_s)
+    finite = np.isfinite(arrays.human).all(axis=1)
+    checks = (~human_driven, ~arrays.human_valid, ~fresh, ~finite)
+    counts = dict.fromkeys((*PAIR_REASONS, *DROP_REASONS), 0)
+    left = np.ones(n, dtype=bool)
+    for reason, bad in zip(PAIR_REASONS, checks, strict=True):
+        hit = left & bad
+        counts[reason] = int(hit.sum())
+        left &= ~hit
+    for i in np.flatnonzero(left & ~usable):
+        counts[reasons[i]] += 1
+    rows = np.flatnonzero(left & usable).astype(np.int64)
+
+    name = arrays.metadata.get("session_name") or Path(path).stem
+    distance = following_distance(arrays, rows)
+    report = SessionReport(
+        path=path,
+        name=name,
+        ticks=n,
+        pairs=len(rows),
+        interventions=int(arrays.intervention[rows].sum()),
+        segments=len(np.unique(segment_start[segment_start >= 0])),
+        dropped=counts,
+        duration_s=arrays.duration_s,
+        mean_following_distance_m=float(distance.mean()) if len(rows) else math.nan,
+        truncated=arrays.truncated,
+    )
+    return SessionData(
+        path=path,
+        name=name,
+        features=features,
+        segment_start=segment_start,
+        rows=rows,
+        target=arrays.human[rows].astype(np.float32),
+        t=arrays.t[rows].astype(np.float64),
+        stamp_ns=arrays.stamp_ns[rows],
+        intervention=arrays.intervention[rows].copy(),
+        mode=arrays.mode[rows].copy(),
+        distance=distance,
+        report=report,
+        mirror_ok=mounts_symmetric(arrays.metadata),
+    )
+
+
+def build_dataset(sessions: Sequence[str | os.PathLike[str]], config: DatasetConfig) -> Dataset:
+    """All pairs of ``sessions`` (in the order given). Raises :class:`DatasetError` with no pairs at all."""
+    if not sessions:
+        raise DatasetError("", "no session files given")
+    data = [load_session(p, config) for p in sessions]
+    return dataset_from_sessions(data, config)
+
+
+def dataset_from_sessions(data: list[SessionData], config: DatasetConfig) -> Dataset:
+    total = sum(d.report.pairs for d in data)
+    if total == 0:
+        dropped: dict[str, int] = {}
+        for d in data:
+            for k, v in d.report.dropped.items():
+                dropped[k] = dropped.get(k, 0) + v
+        reasons = ", ".join(f"{k} {v}" for k, v in dropped.items() if v) or "none"
+        where = data[0].path if len(data) == 1 else f"{len(data)} sessions"
+        raise DatasetError(
+            data[0].path if len(data) == 1 else "",
+            f"no usable (observation, human command) pairs in {where}: ticks left out: {reasons}. "
+            "Pairs come from manual/shadow ticks and interventions, with valid, fresh UWB",
+        )
+    return Dataset(
+        config=config,
+        sessions=data,
+        session=np.concatenate([np.full(d.report.pairs, i, np.int64) for i, d in enumerate(data)]),
+        row=np.concatenate([d.rows for d in data]),
+        target=np.concatenate([d.target for d in data]),
+        t=np.concatenate([d.t for d in data]),
+        intervention=np.concatenate([d.intervention for d in data]),
+        weight=np.ones(total),
+    )
+
+
+__all__ = [
+    "PAIR_REASONS",
+    "Dataset",
+    "DatasetConfig",
+    "SessionData",
+    "SessionReport",
+    "build_dataset",
+    "dataset_from_sessions",
+    "load_session",
+    "session_data",
+]

@@ -1,0 +1,1 @@
+"""The LSTM family: configuration, training (modeling) and numpy inference."""

@@ -1,0 +1,1 @@
+"""The MLP family: configuration, training (modeling) and numpy inference."""

@@ -1,0 +1,1 @@
+"""The SVM family: configuration, training (modeling) and numpy inference."""
