@@ -136,7 +136,9 @@ def session_metadata(config: SimulateConfig, sim: SimConfig, duration_s: float) 
 
 def run_simulation(config: SimulateConfig, progress: bool = False) -> SimulationResult:
     """Run and record one simulated session. Raises ``ValueError`` for a bad scenario or duration."""
-    sim_config = config.sim or SimConfig(scenario=config.scenario, seed=config.seed)
+    sim_config = config.sim or SimConfig(
+        scenario=config.scenario, seed=config.seed, duration_s=config.duration_s
+    )
     world = SimWorld(sim_config)
     duration_s = config.duration_s if config.duration_s is not None else world.leader_path.duration_s
     if not (math.isfinite(duration_s) and duration_s > 0):

@@ -26,8 +26,8 @@ from recorder.model import TICK_PERIOD_S, Mode
 from recorder.writer import SessionWriter
 
 
-def _loop(clock: Clock, seed: int = 0) -> ControlLoop:
-    world = SimWorld(SimConfig(scenario="random", seed=seed))
+def _loop(clock: Clock, seconds: float, seed: int = 0) -> ControlLoop:
+    world = SimWorld(SimConfig(scenario="random", seed=seed, duration_s=seconds))
     return ControlLoop(
         clock=clock,
         uwb=SimUwbSource(world),
@@ -40,7 +40,7 @@ def _loop(clock: Clock, seed: int = 0) -> ControlLoop:
 
 def run_loop(clock: Clock, seconds: float, record_to: Path | None) -> tuple[LoopStats, float, float]:
     """Run the loop; returns its stats, wall seconds and CPU seconds (all threads of this process)."""
-    loop = _loop(clock)
+    loop = _loop(clock, seconds)
     writer = SessionWriter(record_to, {"session_name": "bench"}) if record_to is not None else None
     if writer is not None:
         loop.add_sink_now(writer)
@@ -53,7 +53,7 @@ def run_loop(clock: Clock, seconds: float, record_to: Path | None) -> tuple[Loop
 
 def world_alone(seconds: float) -> float:
     """Wall seconds to step sensor + baseline + world for ``seconds`` of simulated time, no loop."""
-    world = SimWorld(SimConfig(scenario="random", seed=0))
+    world = SimWorld(SimConfig(scenario="random", seed=0, duration_s=seconds))
     controller = BaselineController()
     source, base = SimUwbSource(world), SimBase(world)
     ticks = round(seconds / TICK_PERIOD_S)

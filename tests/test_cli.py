@@ -155,3 +155,52 @@ def test_help_and_version():
     assert done.returncode == 0 and "simulate" in done.stdout
     version = followme("--version")
     assert version.returncode == 0 and version.stdout.startswith("followme ")
+
+
+def test_train_writes_a_checkpoint_and_one_json_object(eight: Path, tmp_path: Path):
+    ckpt = tmp_path / "lstm-ra"
+    done = followme(
+        "train",
+        str(eight),
+        "--model",
+        "lstm",
+        "--inputs",
+        "RA",
+        "--epochs",
+        "2",
+        "--out",
+        str(ckpt),
+        "--json",
+    )
+    assert done.returncode == 0, done.stderr
+    result = one_json_object(done.stdout)
+    for key in ("train_mse", "test_mse", "n_train", "n_test", "seconds"):
+        assert key in result
+    assert result["n_train"] > result["n_test"] > 0
+    assert (ckpt / "checkpoint.json").is_file()
+    again = followme("train", str(eight), "--model", "mlp", "--out", str(ckpt))
+    assert again.returncode == 2 and "--overwrite" in again.stderr
+
+
+def test_train_on_a_file_that_is_not_a_session_exits_2(tmp_path: Path):
+    bogus = tmp_path / "bogus.mcap"
+    bogus.write_bytes(b"\x00" * 64)
+    done = followme("train", str(bogus), "--model", "mlp", "--out", str(tmp_path / "ck"), "--json")
+    assert done.returncode == 2, done.stdout + done.stderr
+    assert "bogus.mcap" in one_json_object(done.stdout)["error"]
+
+
+def test_table1_writes_the_table_with_the_papers_figures(tmp_path: Path):
+    out = tmp_path / "t1"
+    done = followme(
+        "table1", "--out", str(out), "--iterations", "1", "--epochs", "1", "--demo-duration", "30", "--json",
+        timeout=600,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    report = one_json_object(done.stdout)
+    rows = [f"{r['model']}-{r['inputs']}" for r in report["rows"]]
+    assert rows == ["mlp-R", "mlp-A", "mlp-RA", "lstm-R", "lstm-A", "lstm-RA", "svm-RA"]
+    assert all(r["test_mse_mean"] >= 0 for r in report["rows"])
+    table = (out / "table1.md").read_text()
+    assert "0.0160" in table and "R1, R2, A1, A2" in table  # the paper's LSTM-RA test MSE beside ours
+    assert json.loads((out / "table1.json").read_text()) == report
