@@ -11,9 +11,11 @@ JSON object goes to stdout (an ``{"error": ...}`` object on failure); progress a
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import logging
 import math
+import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -178,14 +180,16 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         gains = BaselineConfig.from_json(args.baseline_config) if args.baseline_config else BaselineConfig()
     except (ValueError, OSError) as exc:
         raise BadInputError(str(exc)) from exc
-    if args.overwrite:
-        args.out.unlink(missing_ok=True)
+    # With --overwrite the new session is written beside the old one and replaces it only once complete,
+    # so a failed run never costs the previous recording.
+    target = args.out.with_name(f".{args.out.name}.new") if args.out.exists() else args.out
+    target.unlink(missing_ok=True)
     config = SimulateConfig(
         scenario=args.scenario,
         controller=args.controller,
         duration_s=args.duration,
         seed=args.seed,
-        out=args.out,
+        out=target,
         realtime=args.realtime,
         session_name=args.name or args.out.stem,
         notes=args.notes,
@@ -194,7 +198,12 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     try:
         result = run_simulation(config, progress=not args.json)
     except (ValueError, FileNotFoundError) as exc:
+        if target != args.out:
+            target.unlink(missing_ok=True)
         raise BadInputError(str(exc)) from exc
+    if target != args.out:
+        os.replace(target, args.out)
+        result = dataclasses.replace(result, path=args.out)
     _emit(args, result.as_dict(), result.describe())
     return EXIT_OK
 

@@ -103,6 +103,22 @@ def test_simulate_refuses_to_overwrite_a_recording(eight: Path):
     assert "exists" in done.stderr and "--overwrite" in done.stderr
 
 
+def test_overwrite_replaces_only_once_the_new_session_is_complete(tmp_path: Path):
+    out = tmp_path / "run.mcap"
+    assert followme("simulate", "--scenario", "line", "--duration", "2", "--out", str(out)).returncode == 0
+    before = out.read_bytes()
+    failed = followme("simulate", "--scenario", "nowhere", "--overwrite", "--out", str(out))
+    assert failed.returncode == 2
+    assert out.read_bytes() == before, "a failed overwrite keeps the old recording"
+    replaced = followme(
+        "simulate", "--scenario", "line", "--duration", "3", "--overwrite", "--out", str(out), "--json"
+    )
+    assert replaced.returncode == 0, replaced.stderr
+    assert one_json_object(replaced.stdout)["ticks"] == 150
+    assert one_json_object(followme("info", str(out), "--json").stdout)["tick_count"] == 150
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.mcap"]
+
+
 @pytest.mark.parametrize(
     ("args", "message"),
     [
