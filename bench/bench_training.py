@@ -62,6 +62,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--short-seconds", type=float, default=110.0)
     parser.add_argument("--long-seconds", type=float, default=600.0)
     parser.add_argument("--skip-peer", action="store_true", help="do not run the plain 50-epoch LSTM peer")
+    parser.add_argument(
+        "--peer-long", action="store_true", help="also run the peer on the long data (about 2-3 min more)"
+    )
     args = parser.parse_args(argv)
     models: tuple[ModelName, ...] = ("mlp", "lstm", "svm")
     with tempfile.TemporaryDirectory() as tmp:
@@ -87,6 +90,8 @@ def main(argv: list[str] | None = None) -> None:
             print("\n| data | peer: plain torch LSTM, 50 epochs, batch 64 | windows | seconds |")
             print("|---|---|---|---|")
             for seconds, session in sessions.items():
+                if seconds != args.short_seconds and not args.peer_long:
+                    continue
                 elapsed, windows = plain_lstm_seconds(session)
                 print(
                     f"| {seconds:.0f} s | nn.LSTM(4, 32) + Linear | {windows} | {elapsed:.1f} |", flush=True
