@@ -81,6 +81,8 @@ class SimulationResult:
     controller: str
     seed: int
     realtime: bool
+    interrupted: bool = False
+    """Ctrl-C ended the run before its duration; the session holds every tick until then."""
 
     @property
     def speedup(self) -> float:
@@ -94,8 +96,9 @@ class SimulationResult:
 
     def describe(self) -> str:
         flags = ", ".join(f"{k.lower()} {v}" for k, v in sorted(self.flag_counts.items())) or "none"
+        ending = " - interrupted, kept what was recorded" if self.interrupted else ""
         lines = [
-            f"recorded {self.path} ({self.bytes_written / 1e6:.2f} MB, {self.messages} messages)",
+            f"recorded {self.path} ({self.bytes_written / 1e6:.2f} MB, {self.messages} messages){ending}",
             f"  scenario {self.scenario}, controller {self.controller}, seed {self.seed}",
             f"  {self.ticks} ticks = {self.simulated_s:.1f} s simulated in {self.wall_s:.2f} s wall "
             f"({self.speedup:.0f}x)",
@@ -175,16 +178,20 @@ def run_simulation(config: SimulateConfig, progress: bool = False) -> Simulation
     loop.add_sink_now(tracker)
     bar = _TickProgress(duration_s) if progress else None
     started = time.perf_counter()
+    interrupted = False
     try:
-        stats = loop.run(
+        loop.run(
             duration_s=duration_s,
             on_tick=(lambda tick: bar.update_to(tick.index)) if bar is not None else None,
         )
+    except KeyboardInterrupt:  # Ctrl-C ends the recording early; what was recorded is kept
+        interrupted = True
     finally:
         written = writer.close()
         if bar is not None:
             bar.close()
     wall_s = time.perf_counter() - started
+    stats = loop.stats
 
     distances = np.asarray(tracker.distances) if tracker.distances else np.asarray([math.nan])
     return SimulationResult(
@@ -204,6 +211,7 @@ def run_simulation(config: SimulateConfig, progress: bool = False) -> Simulation
         controller=config.controller,
         seed=config.seed,
         realtime=config.realtime,
+        interrupted=interrupted,
     )
 
 

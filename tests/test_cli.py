@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -220,3 +222,26 @@ def test_table1_writes_the_table_with_the_papers_figures(tmp_path: Path):
     table = (out / "table1.md").read_text()
     assert "0.0160" in table and "R1, R2, A1, A2" in table  # the paper's LSTM-RA test MSE beside ours
     assert json.loads((out / "table1.json").read_text()) == report
+
+
+def test_ctrl_c_ends_a_realtime_recording_and_keeps_it(tmp_path: Path):
+    out = tmp_path / "stopped.mcap"
+    child = subprocess.Popen(
+        [sys.executable, "-m", "followme", "simulate", "--scenario", "line", "--realtime", "--out", str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        deadline = time.monotonic() + 30
+        while not (out.exists() and out.stat().st_size > 0) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        time.sleep(1.5)
+        child.send_signal(signal.SIGINT)
+        stdout, stderr = child.communicate(timeout=30)
+    finally:
+        child.kill()
+    assert child.returncode == 0, stderr
+    assert "interrupted, kept what was recorded" in stdout
+    info = one_json_object(followme("info", str(out), "--json").stdout)
+    assert 50 < info["tick_count"] < 34 * 50
