@@ -148,29 +148,24 @@ def run_simulation(config: SimulateConfig, progress: bool = False) -> Simulation
         raise ValueError(f"duration must be a positive number of seconds, got {duration_s}")
 
     clock: Clock = RealTimeClock() if config.realtime else SimulatedClock()
+    human: ScriptedOperator | None = None
+    baseline: BaselineController | None = None
     if config.controller == "expert":
-        human = ScriptedOperator(Demonstrator(config.demonstrator, sim_config.radios))
-        loop = ControlLoop(
-            clock=clock,
-            uwb=SimUwbSource(world),
-            base=SimBase(world),
-            human=human,
-            ground_truth=world,
-            safety=SafetyLayer(config.safety),
-            mode=Mode.MANUAL,
-        )
+        human, mode = ScriptedOperator(Demonstrator(config.demonstrator, sim_config.radios)), Mode.MANUAL
     elif config.controller == "baseline":
-        loop = ControlLoop(
-            clock=clock,
-            uwb=SimUwbSource(world),
-            base=SimBase(world),
-            baseline=BaselineController(config.baseline),
-            ground_truth=world,
-            safety=SafetyLayer(config.safety),
-            mode=Mode.BASELINE,
-        )
+        baseline, mode = BaselineController(config.baseline), Mode.BASELINE
     else:
         raise ValueError(f"unknown controller {config.controller!r}; expected expert or baseline")
+    loop = ControlLoop(
+        clock=clock,
+        uwb=SimUwbSource(world),
+        base=SimBase(world),
+        human=human,
+        baseline=baseline,
+        ground_truth=world,
+        safety=SafetyLayer(config.safety),
+        mode=mode,
+    )
 
     tracker = _DistanceTracker()
     writer = SessionWriter(config.out, session_metadata(config, sim_config, duration_s))
