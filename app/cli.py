@@ -57,6 +57,18 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _seed_list(text: str) -> tuple[int, ...]:
+    try:
+        seeds = tuple(int(part) for part in text.split(",") if part.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected seeds like 0,1,2, got {text!r}") from None
+    if not seeds or any(s < 0 for s in seeds):
+        raise argparse.ArgumentTypeError(f"expected non-negative seeds like 0,1,2, got {text!r}")
+    if len(set(seeds)) != len(seeds):
+        raise argparse.ArgumentTypeError(f"seeds repeat in {text!r}")
+    return seeds
+
+
 def _add_json(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--json", action="store_true", help="print exactly one JSON object on stdout (logs go to stderr)"
@@ -144,6 +156,57 @@ def _build_parser() -> argparse.ArgumentParser:
     t1.add_argument("--demo-duration", type=_positive_float, default=110.0, metavar="SECONDS")
     t1.add_argument("--epochs", type=_positive_int, default=None, help="cap on epochs (quick looks)")
     _add_json(t1)
+
+    ev = sub.add_parser(
+        "evaluate",
+        help="drive a controller around a scenario in the simulator and measure it (closed loop)",
+        description="Run the controller closed loop in the simulator once per seed (simulated clock), "
+        "record each run as a session in DIR, and write its metrics (angle and distance errors, ride "
+        "comfort, minimum distance) and a figure per run (trajectory, distance, angular offset, speed).",
+    )
+    ev.add_argument(
+        "--controller",
+        required=True,
+        metavar="{baseline,expert,CKPT}",
+        help="baseline (hand-tuned), expert (the synthetic demonstrator: the bound imitation can reach) "
+        "or a checkpoint directory written by followme train",
+    )
+    ev.add_argument("--scenario", required=True, help="eight, square, line, random, or a CSV file t,x,y")
+    ev.add_argument("--seeds", type=_seed_list, default=(0, 1, 2), metavar="0,1,2", help="default: 0,1,2")
+    ev.add_argument("--duration", type=_positive_float, default=None, metavar="SECONDS")
+    ev.add_argument(
+        "--sensor",
+        default="nominal",
+        choices=["nominal", "noisy", "nlos", "dropouts", "harsh"],
+        help="the radios' error model (default: nominal, calibrated on real data)",
+    )
+    ev.add_argument(
+        "--target-distance",
+        type=_positive_float,
+        default=None,
+        metavar="METRES",
+        help="target distance for the distance MAE (default: the checkpoint's demonstrations', the "
+        "baseline's or the demonstrator's configured distance)",
+    )
+    ev.add_argument("--out", type=Path, required=True, metavar="DIR")
+    ev.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    ev.add_argument("--overwrite", action="store_true", help="replace runs already in DIR")
+    _add_json(ev)
+
+    t2 = sub.add_parser(
+        "table2",
+        help="reproduce the paper's Table II (closed loop) in the simulator",
+        description="Train Table II's models on the paper's demonstration set, let each of them, the "
+        "baseline and the demonstrator drive experiments 1-3 (eight, square, line) over several seeds, "
+        "plus robustness runs with harsher radios; writes DIR/table2.md, table2.json and boxplots.",
+    )
+    t2.add_argument("--out", type=Path, required=True, metavar="DIR")
+    t2.add_argument("--seeds", type=_seed_list, default=(0, 1, 2), metavar="0,1,2")
+    t2.add_argument("--preset", choices=["default", "paper"], default="default")
+    t2.add_argument("--train-seed", type=_non_negative_int, default=0)
+    t2.add_argument("--epochs", type=_positive_int, default=None, help="cap on epochs (quick looks)")
+    t2.add_argument("--no-robustness", action="store_true", help="skip the harsher-radio rows")
+    _add_json(t2)
 
     rec = sub.add_parser("recover", help="rebuild a readable, indexed session from a truncated file")
     rec.add_argument("src", type=Path, metavar="IN.mcap")
@@ -292,12 +355,78 @@ def _cmd_table1(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from app.evaluation.runner import BUILTIN_CONTROLLERS, EvaluateConfig, evaluate, summary_path
+
+    if args.controller not in BUILTIN_CONTROLLERS and not Path(args.controller).is_dir():
+        raise BadInputError(
+            f"--controller {args.controller!r}: not baseline or expert, and no checkpoint directory there"
+        )
+    if args.out.exists() and not args.out.is_dir():
+        raise BadInputError(f"{args.out} exists and is not a directory")
+    try:
+        config = EvaluateConfig(
+            controller=args.controller,
+            scenario=args.scenario,
+            out=args.out,
+            seeds=args.seeds,
+            duration_s=args.duration,
+            sensor=args.sensor,
+            target_distance_m=args.target_distance,
+            figures=not args.no_figures,
+            overwrite=args.overwrite,
+        )
+    except ValueError as exc:
+        raise BadInputError(str(exc)) from exc
+    from tqdm import tqdm
+
+    with tqdm(total=len(config.seeds), unit="run", leave=False, disable=None) as bar:
+        try:
+            result = evaluate(config, on_run=lambda record: bar.update(1))
+        except (ValueError, FileExistsError, FileNotFoundError) as exc:
+            raise BadInputError(str(exc)) from exc
+    payload = result.as_dict()
+    summary = summary_path(config)
+    payload["metrics_file"] = str(summary)
+    summary.write_text(json.dumps(payload, indent=2) + "\n")
+    _emit(args, payload, result.describe() + f"\n  metrics in {summary}")
+    return EXIT_OK
+
+
+def _cmd_table2(args: argparse.Namespace) -> int:
+    from app.experiments.table2 import Table2Config, format_table2, run_table2
+
+    config = Table2Config(
+        out=args.out,
+        seeds=args.seeds,
+        preset=args.preset,
+        train_seed=args.train_seed,
+        epochs=args.epochs,
+        robustness=() if args.no_robustness else Table2Config.robustness,
+    )
+    from tqdm import tqdm
+
+    total = len(config.rows) * (1 + len(config.experiments)) + 2 * len(config.experiments)
+    total += len(config.robustness) * len(config.experiments) * 3
+    with tqdm(total=total, unit="step", leave=False, disable=None) as bar:
+
+        def step(label: str) -> None:
+            bar.set_description(label)
+            bar.update(1)
+
+        report = run_table2(config, on_step=step)
+    _emit(args, report, format_table2(report) + f"\nwrote {args.out / 'table2.md'}, table2.json and boxplots")
+    return EXIT_OK
+
+
 _COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
     "simulate": _cmd_simulate,
     "info": _cmd_info,
     "recover": _cmd_recover,
     "train": _cmd_train,
     "table1": _cmd_table1,
+    "evaluate": _cmd_evaluate,
+    "table2": _cmd_table2,
 }
 
 

@@ -3,7 +3,8 @@
 Wires one :class:`~app.sim.world.SimWorld` into the real loop (the same loop, safety layer and
 recorder that drive a real chair) and records every tick. With ``controller="expert"`` the synthetic
 demonstrator plays the human in ``manual`` mode, so the session is a demonstration; with
-``"baseline"`` the hand-tuned controller drives in ``baseline`` mode.
+``"baseline"`` the hand-tuned controller drives in ``baseline`` mode; with ``"policy"`` a learned policy
+(``SimulateConfig.policy``) drives in ``autonomous`` mode, with no operator to take over.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from typing import Any, Literal
 import numpy as np
 
 from app.clock import Clock, RealTimeClock, SimulatedClock
+from app.controllers.base import Controller
 from app.controllers.baseline import BaselineConfig, BaselineController
 from app.loop import ControlLoop
 from app.operators import ScriptedOperator
@@ -27,7 +29,7 @@ from app.sim.world import SimBase, SimConfig, SimUwbSource, SimWorld
 from recorder.model import Mode, Tick
 from recorder.writer import SessionWriter
 
-ControllerName = Literal["expert", "baseline"]
+ControllerName = Literal["expert", "baseline", "policy"]
 
 
 @dataclass(frozen=True)
@@ -47,6 +49,10 @@ class SimulateConfig:
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     baseline: BaselineConfig = field(default_factory=BaselineConfig)
     demonstrator: DemonstratorConfig = field(default_factory=DemonstratorConfig)
+    policy: Controller | None = None
+    """The learned policy that drives when ``controller == "policy"``."""
+    policy_name: str = ""
+    """What the session's metadata names the policy (its checkpoint path, say)."""
 
 
 class _DistanceTracker:
@@ -123,7 +129,7 @@ def session_metadata(config: SimulateConfig, sim: SimConfig, duration_s: float) 
         "scenario": config.scenario,
         "seed": str(config.seed),
         "controller": config.controller,
-        "mode": (Mode.MANUAL if config.controller == "expert" else Mode.BASELINE).name.lower(),
+        "mode": _MODES[config.controller].name.lower(),
         "duration_s": f"{duration_s:.3f}",
         "realtime": str(config.realtime).lower(),
         "operator_notes": config.notes,
@@ -134,7 +140,11 @@ def session_metadata(config: SimulateConfig, sim: SimConfig, duration_s: float) 
         "safety": json.dumps(asdict(config.safety)),
         "baseline_gains": json.dumps(asdict(config.baseline)),
         "demonstrator": json.dumps(asdict(config.demonstrator)),
+        **({"policy": config.policy_name} if config.controller == "policy" else {}),
     }
+
+
+_MODES = {"expert": Mode.MANUAL, "baseline": Mode.BASELINE, "policy": Mode.AUTONOMOUS}
 
 
 def run_simulation(config: SimulateConfig, progress: bool = False) -> SimulationResult:
@@ -151,20 +161,25 @@ def run_simulation(config: SimulateConfig, progress: bool = False) -> Simulation
     human: ScriptedOperator | None = None
     baseline: BaselineController | None = None
     if config.controller == "expert":
-        human, mode = ScriptedOperator(Demonstrator(config.demonstrator, sim_config.radios)), Mode.MANUAL
+        human = ScriptedOperator(Demonstrator(config.demonstrator, sim_config.radios))
     elif config.controller == "baseline":
-        baseline, mode = BaselineController(config.baseline), Mode.BASELINE
+        baseline = BaselineController(config.baseline)
+    elif config.controller == "policy":
+        if config.policy is None:
+            raise ValueError('controller "policy" needs SimulateConfig.policy')
+        config.policy.reset()
     else:
-        raise ValueError(f"unknown controller {config.controller!r}; expected expert or baseline")
+        raise ValueError(f"unknown controller {config.controller!r}; expected expert, baseline or policy")
     loop = ControlLoop(
         clock=clock,
         uwb=SimUwbSource(world),
         base=SimBase(world),
         human=human,
+        policy=config.policy,
         baseline=baseline,
         ground_truth=world,
         safety=SafetyLayer(config.safety),
-        mode=mode,
+        mode=_MODES[config.controller],
     )
 
     tracker = _DistanceTracker()

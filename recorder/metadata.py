@@ -135,6 +135,34 @@ def merged_metadata(records: list[tuple[str, dict[str, str]]]) -> dict[str, str]
     return out
 
 
+def radio_mounts(metadata: Mapping[str, str]) -> tuple[tuple[float, float, float], ...] | None:
+    """The ``radio_mounts`` key as ``((x, y, yaw), ...)`` in the chair frame, or ``None``.
+
+    ``None`` when the key is missing or is not a JSON list of objects with numeric ``x`` and ``y``
+    (``yaw`` defaults to 0): a recording that does not say where its radios sit.
+    """
+    text = metadata.get("radio_mounts")
+    if not text:
+        return None
+    try:
+        mounts = json.loads(text)
+        return tuple((float(m["x"]), float(m["y"]), float(m.get("yaw", 0.0))) for m in mounts)
+    except (ValueError, TypeError, KeyError, AttributeError):
+        return None
+
+
+def sensor_field_of_view(metadata: Mapping[str, str]) -> float | None:
+    """The radios' angle-of-arrival half field of view (rad) from ``sensor_model``, or ``None``."""
+    text = metadata.get("sensor_model")
+    if not text:
+        return None
+    try:
+        value = float(json.loads(text)["fov_rad"])
+    except (ValueError, TypeError, KeyError):
+        return None
+    return value if 0.0 < value <= 3.2 else None
+
+
 __all__ = [
     "FORMAT_VERSION",
     "NOTES_RECORD",
@@ -145,6 +173,8 @@ __all__ = [
     "check_record",
     "merged_metadata",
     "ns_to_iso",
+    "radio_mounts",
+    "sensor_field_of_view",
     "session_record",
     "utc_now_iso",
 ]

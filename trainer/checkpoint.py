@@ -84,6 +84,12 @@ class Checkpoint:
         value = self.data.get("mean_following_distance_m")
         return float(value) if isinstance(value, int | float) else math.nan
 
+    @property
+    def mean_true_following_distance_m(self) -> float:
+        """The demonstrations' mean ground-truth distance (NaN unless every training pair had truth)."""
+        value = self.data.get("mean_true_following_distance_m")
+        return float(value) if isinstance(value, int | float) else math.nan
+
     def predict(self, windows: npt.ArrayLike) -> npt.NDArray[np.float64]:
         """Raw feature windows ``(n, window, F)`` → ``(v, omega)``, unclipped (see ``ModelArtifact``)."""
         return self.artifact.predict(windows)

@@ -58,6 +58,7 @@ from trainer.features import (
     feature_matrix,
     following_distance,
     mounts_symmetric,
+    true_following_distance,
     usable_mask,
     uses_angles,
 )
@@ -120,6 +121,8 @@ class SessionReport:
     mean_following_distance_m: float
     """Mean ``(r1 + r2) / 2`` over the pairs (NaN without pairs)."""
     truncated: bool = False
+    mean_true_following_distance_m: float = math.nan
+    """Mean ground-truth distance over the pairs (NaN unless every pair has ground truth)."""
 
     def as_dict(self) -> dict[str, object]:
         return {
@@ -132,6 +135,7 @@ class SessionReport:
             "dropped": dict(self.dropped),
             "duration_s": self.duration_s,
             "mean_following_distance_m": _json_float(self.mean_following_distance_m),
+            "mean_true_following_distance_m": _json_float(self.mean_true_following_distance_m),
             "truncated": self.truncated,
         }
 
@@ -158,6 +162,8 @@ class SessionData:
     mode: npt.NDArray[np.int8]
     distance: F64
     """``(r1 + r2) / 2`` of each pair: the demonstrated following distance."""
+    true_distance: F64
+    """Ground-truth distance of each pair (NaN without ground truth)."""
     report: SessionReport
     mirror_ok: bool | None
     """Radio mounts symmetric (see :func:`trainer.features.mounts_symmetric`); ``None``: unknown."""
@@ -236,8 +242,12 @@ class Dataset:
                 total[k] += v
         return total
 
-    def mean_following_distance(self, idx: npt.ArrayLike | None = None) -> float:
-        """Mean ``(r1 + r2) / 2`` over the pairs ``idx`` (all pairs by default)."""
+    def mean_following_distance(self, idx: npt.ArrayLike | None = None, *, truth: bool = False) -> float:
+        """Mean ``(r1 + r2) / 2`` over the pairs ``idx`` (all pairs by default).
+
+        ``truth=True``: the mean ground-truth distance instead, NaN unless every one of those pairs has
+        ground truth (a mean over the simulated part of a mixed set would not be the set's distance).
+        """
         ix = np.arange(len(self)) if idx is None else np.asarray(idx, dtype=np.int64)
         if not len(ix):
             return math.nan
@@ -245,7 +255,8 @@ class Dataset:
         for s in np.unique(self.session[ix]):
             data = self.sessions[int(s)]
             rows = self.row[ix[self.session[ix] == s]]
-            values.append(data.distance[np.searchsorted(data.rows, rows)])
+            column = data.true_distance if truth else data.distance
+            values.append(column[np.searchsorted(data.rows, rows)])
         return float(np.mean(np.concatenate(values)))
 
 
@@ -306,6 +317,7 @@ def session_data(arrays: SessionArrays, config: DatasetConfig) -> SessionData:
 
     name = arrays.metadata.get("session_name") or Path(path).stem
     distance = following_distance(arrays, rows)
+    true_distance = true_following_distance(arrays, rows)
     report = SessionReport(
         path=path,
         name=name,
@@ -317,6 +329,7 @@ def session_data(arrays: SessionArrays, config: DatasetConfig) -> SessionData:
         duration_s=arrays.duration_s,
         mean_following_distance_m=float(distance.mean()) if len(rows) else math.nan,
         truncated=arrays.truncated,
+        mean_true_following_distance_m=float(true_distance.mean()) if len(rows) else math.nan,
     )
     return SessionData(
         path=path,
@@ -330,6 +343,7 @@ def session_data(arrays: SessionArrays, config: DatasetConfig) -> SessionData:
         intervention=arrays.intervention[rows].copy(),
         mode=arrays.mode[rows].copy(),
         distance=distance,
+        true_distance=true_distance,
         report=report,
         mirror_ok=mounts_symmetric(arrays.metadata),
     )

@@ -28,7 +28,6 @@ training pairs and when the policy must hold or stop; a test checks the two agre
 
 from __future__ import annotations
 
-import json
 import math
 from typing import Literal, get_args
 
@@ -36,6 +35,7 @@ import numpy as np
 import numpy.typing as npt
 
 from recorder.arrays import SessionArrays
+from recorder.metadata import radio_mounts
 from recorder.model import Observation
 
 InputSet = Literal["R", "A", "RA"]
@@ -140,6 +140,19 @@ def following_distance(arrays: SessionArrays, rows: npt.NDArray[np.int64]) -> F6
     return np.where(ok, r.mean(axis=1), np.nan)
 
 
+def true_following_distance(arrays: SessionArrays, rows: npt.NDArray[np.int64]) -> F64:
+    """Ground-truth chair-to-leader distance at ``rows`` (NaN where the session has no ground truth).
+
+    The distance from the chair's origin (the drive axle's centre) to the leader: what
+    ``app.evaluation.metrics`` measures a simulated run by, so a policy's target distance and its
+    evaluated distance are the same quantity.
+    """
+    leader = arrays.leader_pose[rows, :2]
+    chair = arrays.chair_pose[rows, :2]
+    distance = np.hypot(leader[:, 0] - chair[:, 0], leader[:, 1] - chair[:, 1])
+    return np.where(arrays.truth_valid[rows], distance, np.nan)
+
+
 # -- left-right mirroring ---------------------------------------------------------------------------
 
 
@@ -177,16 +190,10 @@ def mounts_symmetric(metadata: dict[str, str], tolerance_m: float = 0.01) -> boo
     image is: same ``x``, opposite ``y``, opposite boresight yaw. ``None`` when the session does not
     say (a real recording without mounts metadata): the caller decides.
     """
-    text = metadata.get("radio_mounts")
-    if not text:
+    mounts = radio_mounts(metadata)
+    if mounts is None or len(mounts) != 2:
         return None
-    try:
-        mounts = json.loads(text)
-        (x1, y1, w1), (x2, y2, w2) = (
-            (float(m["x"]), float(m["y"]), float(m.get("yaw", 0.0))) for m in mounts
-        )
-    except (ValueError, TypeError, KeyError):
-        return None
+    (x1, y1, w1), (x2, y2, w2) = mounts
     return abs(x1 - x2) <= tolerance_m and abs(y1 + y2) <= tolerance_m and abs(w1 + w2) <= 0.02
 
 
@@ -206,6 +213,7 @@ __all__ = [
     "mirror_targets",
     "mounts_symmetric",
     "observation_features",
+    "true_following_distance",
     "usable_mask",
     "uses_angles",
     "uses_ranges",

@@ -88,6 +88,11 @@ class PolicyController:
         """The demonstrations' mean following distance (NaN when the checkpoint does not say)."""
         return self.checkpoint.mean_following_distance_m if self.checkpoint is not None else math.nan
 
+    @property
+    def true_target_distance_m(self) -> float:
+        """The demonstrations' mean ground-truth distance (NaN unless they were all simulated)."""
+        return self.checkpoint.mean_true_following_distance_m if self.checkpoint is not None else math.nan
+
     def reset(self) -> None:
         """Forget the window: the next usable observation starts a new one (as after a gap)."""
         self._restart()

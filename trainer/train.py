@@ -83,6 +83,11 @@ class TrainResult:
         value = self.data.get("mean_following_distance_m")
         return float(value) if value is not None else math.nan
 
+    @property
+    def mean_true_following_distance_m(self) -> float:
+        value = self.data.get("mean_true_following_distance_m")
+        return float(value) if value is not None else math.nan
+
     def metrics(self) -> dict[str, Any]:
         """The figures alone (what ``checkpoint.json`` keeps under ``metrics``)."""
         keys = (
@@ -336,12 +341,14 @@ def data_summary(dataset: Dataset, split: Split) -> dict[str, Any]:
         report["test_pairs"] = int((dataset.session[split.test] == i).sum())
         sessions.append(report)
     distance = dataset.mean_following_distance(split.train)
+    true_distance = dataset.mean_following_distance(split.train, truth=True)
     return {
         "sessions": sessions,
         "ticks": sum(s.report.ticks for s in dataset.sessions),
         "pairs": len(dataset),
         "dropped": dataset.dropped(),
         "mean_following_distance_m": distance if math.isfinite(distance) else None,
+        "mean_true_following_distance_m": true_distance if math.isfinite(true_distance) else None,
     }
 
 

@@ -23,10 +23,17 @@ How it drives, and why:
   a leader who slows down is answered at once even while the chair is far behind. Forward speed fades
   with ``cos(bearing)`` (no driving ahead while the leader is off to the side) and never goes negative
   except when the leader comes closer than ``reverse_distance_m`` (0.8 m): then it backs off gently, at
-  most ``max_reverse_mps``. Steering: ``ω = k_b·bearing + k_br·bearing_rate``.
-- **Human timing**: the command is smoothed (first order, ``smoothing_s`` ≈ 0.25 s), its changes are
-  limited (``max_accel_mps2``, ``max_decel_mps2``, ``max_yaw_accel_rps2``: a person drives smoothly),
-  and it reaches the joystick ``reaction_delay_s`` (≈ 0.2 s) late (a delay line).
+  most ``max_reverse_mps``. Steering: ``ω = k_b·bearing + k_br·bearing_rate + k_i·I``, where ``I`` is a
+  leaky integral of the bearing (time constant ``bearing_integral_time_s``, 3 s): a person keeps turning
+  until the leader is straight ahead. Without it the steering is proportional and a sustained turn
+  leaves a steady offset of ``yaw rate / k_b`` (the eight's 1/3 rad/s at ``k_b`` 1.6: 12°); a higher
+  proportional gain instead oscillates, the loop's delays (reaction, smoothing, the chair's lag) allow
+  no more. The leak keeps the memory short (half of it within the LSTM's 2 s window), so what the
+  demonstrations show stays learnable from the radios' recent history.
+- **Human timing**: the command is smoothed (first order, ``smoothing_s`` 0.05 s), its changes are
+  limited (``max_accel_mps2`` 0.5, ``max_decel_mps2`` 0.9, ``max_yaw_accel_rps2``: a person drives
+  smoothly, the rider's comfort first), and it reaches the joystick ``reaction_delay_s`` (0.15 s) late
+  (a delay line).
 - **Lost readings**: with no fresh reading it holds its last intention for ``hold_s``, then slows to a
   stop (at its braking limit); after a long gap its percept restarts from the next reading.
 
@@ -59,22 +66,26 @@ class DemonstratorConfig:
     reference_speed_mps: float = 1.0
     standstill_distance_m: float = 1.2
     """Gap behind a standing leader."""
-    distance_rate_gain: float = 0.5
+    distance_rate_gain: float = 0.3
     """m/s of forward speed per m/s of distance rate."""
-    bearing_gain_rps: float = 1.6
+    bearing_gain_rps: float = 2.5
     bearing_rate_gain: float = 0.3
+    bearing_integral_gain: float = 0.5
+    """rad/s of yaw rate per rad·s of the leaky integral of the bearing (0: none)."""
+    bearing_integral_time_s: float = 3.0
+    """Leak time constant of the bearing integral (it weighs the last 2 s at 1 - e^(-2/3) = 49 %)."""
     reverse_distance_m: float = 0.8
     """Closer than this, it backs off."""
     max_reverse_mps: float = 0.3
     max_speed_mps: float = 1.2
     max_yaw_rate_rps: float = 1.0
-    max_accel_mps2: float = 0.6
-    max_decel_mps2: float = 1.5
+    max_accel_mps2: float = 0.5
+    max_decel_mps2: float = 0.9
     """A person brakes harder than they accelerate (the chair's own limit still applies)."""
-    max_yaw_accel_rps2: float = 1.5
-    smoothing_s: float = 0.25
+    max_yaw_accel_rps2: float = 4.0
+    smoothing_s: float = 0.05
     """Time constant of the first-order smoothing of the command."""
-    reaction_delay_s: float = 0.2
+    reaction_delay_s: float = 0.15
     """How late the command reaches the joystick (a delay line)."""
     hold_s: float = 0.5
     """How long the last intention is held with no fresh reading, before slowing to a stop."""
@@ -121,6 +132,7 @@ class Demonstrator:
         self._percept.reset()
         self._target_v = 0.0
         self._target_w = 0.0
+        self._bearing_integral = 0.0
         self._smooth_v = 0.0
         self._smooth_w = 0.0
         self._v = 0.0
@@ -144,6 +156,7 @@ class Demonstrator:
         elif not percept.tracking or percept.stale_s > cfg.hold_s:
             self._target_v = 0.0
             self._target_w = 0.0
+            self._bearing_integral = 0.0
         # else: hold the last intention through a short gap.
         k = self._smooth
         self._smooth_v += (self._target_v - self._smooth_v) * k
@@ -182,6 +195,14 @@ class Demonstrator:
             if v > cfg.max_speed_mps
             else (-cfg.max_reverse_mps if v < -cfg.max_reverse_mps else v)
         )
-        w = cfg.bearing_gain_rps * b + cfg.bearing_rate_gain * p.bearing_rate
         w_max = cfg.max_yaw_rate_rps
+        w = cfg.bearing_gain_rps * b + cfg.bearing_rate_gain * p.bearing_rate
+        if cfg.bearing_integral_gain > 0.0:
+            dt = cfg.tick_period_s
+            integral = self._bearing_integral * (1.0 - dt / cfg.bearing_integral_time_s) + b * dt
+            bound = w_max / cfg.bearing_integral_gain
+            self._bearing_integral = (
+                bound if integral > bound else (-bound if integral < -bound else integral)
+            )
+            w += cfg.bearing_integral_gain * self._bearing_integral
         return v, w_max if w > w_max else (-w_max if w < -w_max else w)

@@ -41,6 +41,7 @@ scenario meet the same noise, bursts and dropouts.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Literal
@@ -51,7 +52,7 @@ from app.sim.geometry import DEFAULT_MOUNTS, RadioMount
 from app.sim.seeding import Draws
 from recorder.model import INVALID_READING, UwbReading
 
-__all__ = ["DEFAULT_MOUNTS", "RadioMount", "UwbRadio", "UwbSensorConfig"]
+__all__ = ["DEFAULT_MOUNTS", "SENSOR_PROFILES", "RadioMount", "UwbRadio", "UwbSensorConfig"]
 
 OutsideFov = Literal["invalid", "mirror"]
 
@@ -127,6 +128,43 @@ class UwbSensorConfig:
             aoa_resolution_rad=0.0,
             random_phase=False,
         )
+
+    @classmethod
+    def profile(cls, name: str) -> UwbSensorConfig:
+        """A named error model: ``nominal`` (the calibrated defaults) or a harsher one for robustness runs.
+
+        ``noisy``: twice the range and angle noise. ``nlos``: NLOS bursts eight times as often and twice
+        as long (a crowd between leader and chair). ``dropouts``: 10 % of readings lost and outages five
+        times as often, up to 1 s. ``harsh``: all three at once.
+        """
+        nominal = cls()
+        noisy = {
+            "noise_std_m": (2 * nominal.noise_std_m[0], 2 * nominal.noise_std_m[1]),
+            "aoa_noise_std_rad": 2 * nominal.aoa_noise_std_rad,
+        }
+        nlos = {
+            "nlos_rate_hz": 8 * nominal.nlos_rate_hz,
+            "nlos_duration_s": (2 * nominal.nlos_duration_s[0], 2 * nominal.nlos_duration_s[1]),
+        }
+        dropouts = {
+            "dropout_probability": 0.10,
+            "outage_rate_hz": 5 * nominal.outage_rate_hz,
+            "outage_duration_s": (nominal.outage_duration_s[0], 1.0),
+        }
+        profiles: dict[str, dict[str, object]] = {
+            "nominal": {},
+            "noisy": noisy,
+            "nlos": nlos,
+            "dropouts": dropouts,
+            "harsh": {**noisy, **nlos, **dropouts},
+        }
+        if name not in profiles:
+            raise ValueError(f"unknown sensor profile {name!r}; expected one of {', '.join(SENSOR_PROFILES)}")
+        return dataclasses.replace(nominal, **profiles[name])  # type: ignore[arg-type]
+
+
+SENSOR_PROFILES = ("nominal", "noisy", "nlos", "dropouts", "harsh")
+"""Names :meth:`UwbSensorConfig.profile` knows."""
 
 
 def _exponential(draws: Draws, rate_hz: float) -> float:

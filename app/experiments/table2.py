@@ -1,0 +1,269 @@
+"""The paper's Table II, reproduced in the simulator: learned policies driving, against the baseline.
+
+``followme table2`` records the paper's demonstration set (the Table I one: 110 s of ``random``, the
+synthetic demonstrator driving), trains the rows of Table II on it (LSTM on R, A and RA; MLP and SVM on
+RA), and lets each of them, the hand-tuned baseline and the demonstrator itself drive the paper's three
+experiments (``eight``, ``square``, ``line``) over several seeds, every run recorded. Every row is judged
+against the same target distance: the demonstrations' mean true following distance (what a policy
+learned to keep). Then the robustness rows: LSTM-RA, the baseline and the demonstrator again with
+harsher radios (:meth:`app.sim.uwb.UwbSensorConfig.profile`).
+
+Writes ``table2.md`` (the paper's columns with its figures beside ours, then comfort and robustness
+tables), ``table2.json`` (every run's metrics), boxplots of angular offset and linear speed per
+controller (``boxplot-angle.png``, ``boxplot-speed.png``), each run's session and figure under ``runs/``
+and the checkpoints under ``policies/``. Finished checkpoints are reused, so an interrupted run resumes.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from app.evaluation.metrics import RunSeries
+from app.evaluation.runner import EvaluateConfig, EvaluationResult, evaluate
+from app.experiments.table1 import make_demonstration
+from trainer.config import PresetName, TrainConfig
+from trainer.features import InputSet
+from trainer.policies import ModelName
+
+Row = tuple[ModelName, InputSet]
+
+ROWS: tuple[Row, ...] = (("lstm", "R"), ("lstm", "A"), ("lstm", "RA"), ("mlp", "RA"), ("svm", "RA"))
+"""Table II's rows: (model, input set)."""
+
+EXPERIMENTS: tuple[str, ...] = ("eight", "square", "line")
+"""Experiments 1-3: two 3 m loops, an 8 m square with corner stops, 30 m straight; 1.0 m/s."""
+
+PAPER: dict[Row, tuple[tuple[float, float, float] | None, ...]] = {
+    ("lstm", "R"): ((6.48, 1.90, 0.22), (7.93, 1.88, 0.21), None),
+    ("lstm", "A"): ((6.81, 3.12, 1.1), (8.30, 2.26, 0.22), None),
+    ("lstm", "RA"): ((4.41, 1.87, 0.23), (7.72, 1.77, 0.28), (1.18, 1.78, 0.27)),
+    ("mlp", "RA"): ((8.19, 1.90, 0.16), (10.10, 1.92, 0.19), (2.62, 1.79, 0.26)),
+    ("svm", "RA"): ((7.27, 1.85, 0.21), (9.25, 1.83, 0.23), (2.03, 1.78, 0.27)),
+}
+"""The paper's Table II per experiment: (angle MAE °, mean distance m, distance MAE m); None: not run."""
+
+ROBUSTNESS_PROFILES: tuple[str, ...] = ("noisy", "nlos", "dropouts")
+ROBUSTNESS_CONTROLLERS: tuple[str, ...] = ("lstm-RA", "baseline", "expert")
+
+
+@dataclass(frozen=True)
+class Table2Config:
+    out: Path
+    seeds: tuple[int, ...] = (0, 1, 2)
+    preset: PresetName = "default"
+    train_seed: int = 0
+    demo_seed: int = 0
+    demo_duration_s: float = 110.0
+    epochs: int | None = None
+    """Caps the torch models' epochs (tests and quick looks); ``None``: the preset's."""
+    rows: tuple[Row, ...] = ROWS
+    experiments: tuple[str, ...] = EXPERIMENTS
+    robustness: tuple[str, ...] = ROBUSTNESS_PROFILES
+
+    def __post_init__(self) -> None:
+        if not self.seeds:
+            raise ValueError("at least one seed is needed")
+        unknown = [row for row in self.rows if row not in PAPER]
+        if unknown:
+            raise ValueError(f"not rows of Table II: {unknown}")
+
+
+def row_label(row: Row) -> str:
+    return f"{row[0]}-{row[1]}"
+
+
+def train_rows(config: Table2Config, demo: Path, on_step: Callable[[str], None] | None) -> dict[str, Path]:
+    """Train (or reuse) one checkpoint per row under ``out/policies``; return label -> directory."""
+    from trainer.checkpoint import save_checkpoint
+    from trainer.train import train
+
+    folder = config.out / "policies"
+    folder.mkdir(parents=True, exist_ok=True)
+    checkpoints = {}
+    for model, inputs in config.rows:
+        label = row_label((model, inputs))
+        path = folder / label
+        if not (path / "checkpoint.json").exists():
+            result = train(
+                [demo],
+                TrainConfig(
+                    model=model,
+                    inputs=inputs,
+                    preset=config.preset,
+                    seed=config.train_seed,
+                    epochs=config.epochs,
+                ),
+            )
+            save_checkpoint(result, path, overwrite=True)
+        checkpoints[label] = path
+        if on_step is not None:
+            on_step(f"trained {label}")
+    return checkpoints
+
+
+def run_table2(config: Table2Config, on_step: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Train, evaluate every controller on every experiment, write the report; return the JSON."""
+    from app.evaluation.figures import boxplots
+
+    config.out.mkdir(parents=True, exist_ok=True)
+    demo, demo_stats = make_demonstration(config.out, config.demo_seed, config.demo_duration_s)
+    checkpoints = train_rows(config, demo, on_step)
+    target = _demo_true_distance(demo)
+    controllers: dict[str, str] = {**{k: str(v) for k, v in checkpoints.items()}}
+    controllers["baseline"] = "baseline"
+    controllers["expert"] = "expert"
+
+    def run(label: str, experiment: str, sensor: str) -> EvaluationResult:
+        result = evaluate(
+            EvaluateConfig(
+                controller=controllers[label],
+                scenario=experiment,
+                out=config.out / "runs" / label,
+                seeds=config.seeds,
+                sensor=sensor,
+                target_distance_m=target,
+                label=label,
+                figures=sensor == "nominal",
+                overwrite=True,
+            )
+        )
+        if on_step is not None:
+            on_step(f"{label} on {experiment} ({sensor})")
+        return result
+
+    nominal: dict[str, dict[str, EvaluationResult]] = {
+        e: {label: run(label, e, "nominal") for label in controllers} for e in config.experiments
+    }
+    robust: dict[str, dict[str, dict[str, EvaluationResult]]] = {
+        profile: {
+            e: {label: run(label, e, profile) for label in ROBUSTNESS_CONTROLLERS if label in controllers}
+            for e in config.experiments
+        }
+        for profile in config.robustness
+    }
+    series: dict[str, dict[str, list[RunSeries]]] = {
+        e: {label: [r.series for r in res.runs] for label, res in nominal[e].items()}
+        for e in config.experiments
+    }
+    boxplots(
+        series, config.out / "boxplot-angle.png", quantity="angle", title="|angular offset| per controller"
+    )
+    boxplots(series, config.out / "boxplot-speed.png", quantity="speed", title="linear speed per controller")
+
+    report = {
+        "preset": config.preset,
+        "seeds": list(config.seeds),
+        "train_seed": config.train_seed,
+        "target_distance_m": target,
+        "demonstration": {"path": demo.name, "seed": config.demo_seed, **demo_stats},
+        "experiments": list(config.experiments),
+        "controllers": {
+            label: {e: nominal[e][label].as_dict() for e in config.experiments} for label in controllers
+        },
+        "robustness": {
+            profile: {
+                label: {e: robust[profile][e][label].as_dict()["mean"] for e in config.experiments}
+                for label in next(iter(robust[profile].values()))
+            }
+            for profile in config.robustness
+        },
+        "paper": {
+            row_label(row): [list(cell) if cell else None for cell in PAPER[row]] for row in config.rows
+        },
+    }
+    (config.out / "table2.json").write_text(json.dumps(report, indent=2, default=str) + "\n")
+    (config.out / "table2.md").write_text(format_table2(report))
+    return report
+
+
+def _demo_true_distance(demo: Path) -> float:
+    """The demonstration's mean true chair-to-leader distance over all its ticks."""
+    from app.evaluation.metrics import run_metrics
+    from recorder.reader import read_session
+
+    return run_metrics(read_session(demo)).distance_mean_m
+
+
+def _cell(value: float | None, digits: int) -> str:
+    return "-" if value is None or not math.isfinite(value) else f"{value:.{digits}f}"
+
+
+def format_table2(report: dict[str, Any]) -> str:
+    experiments = report["experiments"]
+    seeds = report["seeds"]
+    demo = report["demonstration"]
+    lines = [
+        f"# Table II, reproduced (preset `{report['preset']}`, seeds {', '.join(map(str, seeds))})",
+        "",
+        f"Policies trained on the paper's demonstration set: {demo['seconds']:.0f} s of `random` (seed "
+        f"{demo['seed']}), the synthetic demonstrator driving. Every controller drives each experiment "
+        f"once per seed in the simulator; figures are means over the seeds, from ground truth. Distance "
+        f"MAE against {report['target_distance_m']:.2f} m for every row (the demonstrations' mean true "
+        "following distance). Ours, then the paper's (real chair) in brackets.",
+        "",
+        "| Model | Inputs | "
+        + " | ".join(f"Exp {i + 1} ({e}) MAE ° | Mean m | MAE m" for i, e in enumerate(experiments))
+        + " |",
+        "|---|---|" + "---|---|---|" * len(experiments),
+    ]
+    paper = report["paper"]
+    for label, per_experiment in report["controllers"].items():
+        model, _, inputs = label.partition("-")
+        cells = []
+        for i, e in enumerate(experiments):
+            mean = per_experiment[e]["mean"]
+            ref = paper.get(label, [None] * 3)[i] if i < 3 else None
+            values = (mean["angle_mae_deg"], mean["distance_mean_m"], mean["distance_mae_m"])
+            for k, (value, digits) in enumerate(zip(values, (2, 2, 3), strict=True)):
+                ours = _cell(value, digits)
+                cells.append(f"{ours} ({ref[k]})" if ref else ours)
+        name = {"baseline": "Baseline (hand-tuned)", "expert": "Demonstrator"}.get(label, model.upper())
+        lines.append(f"| {name} | {inputs or '-'} | " + " | ".join(cells) + " |")
+
+    lines += [
+        "",
+        "## Ride comfort and safety (means over seeds; minimum distance: the closest any seed came)",
+        "",
+        "| Controller | "
+        + " | ".join(f"{e}: accel rms | jerk rms | speed std | min dist" for e in experiments)
+        + " |",
+        "|---|" + "---|---|---|---|" * len(experiments),
+    ]
+    for label, per_experiment in report["controllers"].items():
+        cells = []
+        for e in experiments:
+            mean = per_experiment[e]["mean"]
+            cells += [
+                _cell(mean["accel_rms"], 3),
+                _cell(mean["jerk_rms"], 2),
+                _cell(mean["speed_std"], 3),
+                _cell(mean["min_distance_m"], 2),
+            ]
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+
+    if report["robustness"]:
+        lines += [
+            "",
+            "## Robustness: harsher radios "
+            "(angle MAE ° / distance MAE m / min distance m / safety-stop ticks)",
+            "",
+            "| Radios | Controller | " + " | ".join(experiments) + " |",
+            "|---|---|" + "---|" * len(experiments),
+        ]
+        for profile, per_label in report["robustness"].items():
+            for label, per_experiment in per_label.items():
+                cells = [
+                    f"{_cell(m['angle_mae_deg'], 2)} / {_cell(m['distance_mae_m'], 3)} / "
+                    f"{_cell(m['min_distance_m'], 2)} / {m['safety_stop_ticks']}"
+                    for m in (per_experiment[e] for e in experiments)
+                ]
+                lines.append(f"| {profile} | {label} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+__all__ = ["EXPERIMENTS", "PAPER", "ROWS", "Table2Config", "format_table2", "run_table2"]
