@@ -54,9 +54,12 @@ def with_truth(arrays: SessionArrays, chair: F64, leader: F64) -> SessionArrays:
     return arrays
 
 
-def poses(x: F64, y: F64, yaw: F64 | float = 0.0) -> F64:
-    out = np.zeros((x.shape[0], 3))
-    out[:, 0], out[:, 1], out[:, 2] = x, y, wrap(np.broadcast_to(np.asarray(yaw, np.float64), x.shape))
+def poses(x: npt.ArrayLike, y: npt.ArrayLike, yaw: npt.ArrayLike = 0.0) -> F64:
+    """``(N, 3)`` world poses; the heading is stored wrapped into (-π, π] as the recorder does."""
+    xs = np.asarray(x, np.float64)
+    out = np.zeros((xs.shape[0], 3))
+    out[:, 0], out[:, 1] = xs, np.asarray(y, np.float64)
+    out[:, 2] = wrap(np.broadcast_to(np.asarray(yaw, np.float64), xs.shape))
     return out
 
 
@@ -255,7 +258,9 @@ def test_distance_mae_against_a_target_and_none_without_one() -> None:
 def test_a_leader_behind_the_chair_is_out_of_view_for_that_long() -> None:
     rows, behind = 100, 30
     chair = poses(np.zeros(rows), np.zeros(rows), 0.4)
-    leader = np.concatenate([offset_leader(chair[:behind], -2.0, 0.0), offset_leader(chair[behind:], 2.0, 0.0)])
+    leader = np.concatenate(
+        [offset_leader(chair[:behind], -2.0, 0.0), offset_leader(chair[behind:], 2.0, 0.0)]
+    )
     series = run_series(with_truth(grid(rows), chair, leader))
     metrics = run_metrics(series)
 
@@ -306,11 +311,12 @@ def test_the_simulators_metadata_is_understood() -> None:
     """The simulator writes ``sensor_model`` with its ``fov_rad``: a narrow one is honoured."""
     rows = 20
     chair = poses(np.zeros(rows), np.zeros(rows))
-    arrays = with_truth(grid(rows), chair, offset_leader(chair, 3.0, 1.5))  # ~31° from the left radio
+    arrays = with_truth(grid(rows), chair, offset_leader(chair, 3.0, 1.5))  # 25° and 33° off the radios
     arrays.metadata["radio_mounts"] = json.dumps(
         [{"x": 0.35, "y": 0.25, "yaw": 0.0}, {"x": 0.35, "y": -0.25, "yaw": 0.0}]
     )
-    arrays.metadata["sensor_model"] = json.dumps({"fov_rad": math.radians(25.0), "outside_fov": "mirror"})
+    assert run_metrics(arrays).out_of_view_s == 0.0  # within the default 65°
+    arrays.metadata["sensor_model"] = json.dumps({"fov_rad": math.radians(20.0), "outside_fov": "mirror"})
     assert run_metrics(arrays).out_of_view_s == pytest.approx(rows * DT)
 
 

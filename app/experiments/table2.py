@@ -173,7 +173,10 @@ def run_table2(config: Table2Config, on_step: Callable[[str], None] | None = Non
             for profile in config.robustness
         },
         "paper": {
-            row_label(row): [list(cell) if cell else None for cell in PAPER[row]] for row in config.rows
+            row_label(row): {
+                e: list(cell) if cell else None for e, cell in zip(EXPERIMENTS, PAPER[row], strict=True)
+            }
+            for row in config.rows
         },
     }
     (config.out / "table2.json").write_text(json.dumps(report, indent=2, default=str) + "\n")
@@ -215,9 +218,9 @@ def format_table2(report: dict[str, Any]) -> str:
     for label, per_experiment in report["controllers"].items():
         model, _, inputs = label.partition("-")
         cells = []
-        for i, e in enumerate(experiments):
+        for e in experiments:
             mean = per_experiment[e]["mean"]
-            ref = paper.get(label, [None] * 3)[i] if i < 3 else None
+            ref = paper.get(label, {}).get(e)
             values = (mean["angle_mae_deg"], mean["distance_mean_m"], mean["distance_mae_m"])
             for k, (value, digits) in enumerate(zip(values, (2, 2, 3), strict=True)):
                 ours = _cell(value, digits)
