@@ -117,6 +117,12 @@ def _build_parser() -> argparse.ArgumentParser:
         metavar="GAINS.json",
         help="the baseline controller's gains as a JSON object (default: the built-in gains)",
     )
+    sim.add_argument(
+        "--perturb",
+        action="store_true",
+        help="DART-style demonstrations: the chair executes the command plus a small random disturbance "
+        "(the recorded command stays the demonstrator's), so the demonstrations show recoveries",
+    )
     sim.add_argument("--overwrite", action="store_true", help="replace FILE if it exists")
     _add_json(sim)
 
@@ -203,7 +209,9 @@ def _build_parser() -> argparse.ArgumentParser:
     t2.add_argument("--out", type=Path, required=True, metavar="DIR")
     t2.add_argument("--seeds", type=_seed_list, default=(0, 1, 2), metavar="0,1,2")
     t2.add_argument("--preset", choices=["default", "paper"], default="default")
-    t2.add_argument("--train-seed", type=_non_negative_int, default=0)
+    t2.add_argument(
+        "--train-seeds", type=_seed_list, default=(0, 1, 2), metavar="0,1,2", help="one policy per seed"
+    )
     t2.add_argument("--epochs", type=_positive_int, default=None, help="cap on epochs (quick looks)")
     t2.add_argument("--no-robustness", action="store_true", help="skip the harsher-radio rows")
     _add_json(t2)
@@ -247,8 +255,11 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     # so a failed run never costs the previous recording.
     target = args.out.with_name(f".{args.out.name}.new") if args.out.exists() else args.out
     target.unlink(missing_ok=True)
+    from app.sim.disturbance import DisturbanceConfig
+
     config = SimulateConfig(
         scenario=args.scenario,
+        disturbance=DisturbanceConfig() if args.perturb else None,
         controller=args.controller,
         duration_s=args.duration,
         seed=args.seed,
@@ -400,13 +411,15 @@ def _cmd_table2(args: argparse.Namespace) -> int:
         out=args.out,
         seeds=args.seeds,
         preset=args.preset,
-        train_seed=args.train_seed,
+        train_seeds=args.train_seeds,
         epochs=args.epochs,
         robustness=() if args.no_robustness else Table2Config.robustness,
     )
     from tqdm import tqdm
 
-    total = len(config.rows) * (1 + len(config.experiments)) + 2 * len(config.experiments)
+    total = len(config.rows) * (len(config.train_seeds) + len(config.experiments)) + 2 * len(
+        config.experiments
+    )
     total += len(config.robustness) * len(config.experiments) * 3
     with tqdm(total=total, unit="step", leave=False, disable=None) as bar:
 

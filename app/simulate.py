@@ -25,6 +25,8 @@ from app.loop import ControlLoop
 from app.operators import ScriptedOperator
 from app.safety import SafetyConfig, SafetyLayer
 from app.sim.demonstrator import Demonstrator, DemonstratorConfig
+from app.sim.disturbance import DisturbanceConfig, DisturbedBase
+from app.sim.seeding import Stream, stream_rng
 from app.sim.world import SimBase, SimConfig, SimUwbSource, SimWorld
 from recorder.model import Mode, Tick
 from recorder.writer import SessionWriter
@@ -53,6 +55,8 @@ class SimulateConfig:
     """The learned policy that drives when ``controller == "policy"``."""
     policy_name: str = ""
     """What the session's metadata names the policy (its checkpoint path, say)."""
+    disturbance: DisturbanceConfig | None = None
+    """Perturb what the chair executes (DART-style demonstrations, :mod:`app.sim.disturbance`)."""
 
 
 class _DistanceTracker:
@@ -141,6 +145,7 @@ def session_metadata(config: SimulateConfig, sim: SimConfig, duration_s: float) 
         "baseline_gains": json.dumps(asdict(config.baseline)),
         "demonstrator": json.dumps(asdict(config.demonstrator)),
         **({"policy": config.policy_name} if config.controller == "policy" else {}),
+        **({"disturbance": json.dumps(asdict(config.disturbance))} if config.disturbance else {}),
     }
 
 
@@ -173,7 +178,11 @@ def run_simulation(config: SimulateConfig, progress: bool = False) -> Simulation
     loop = ControlLoop(
         clock=clock,
         uwb=SimUwbSource(world),
-        base=SimBase(world),
+        base=(
+            DisturbedBase(SimBase(world), config.disturbance, stream_rng(sim_config.seed, Stream.DISTURBANCE))
+            if config.disturbance is not None
+            else SimBase(world)
+        ),
         human=human,
         policy=config.policy,
         baseline=baseline,

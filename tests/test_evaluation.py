@@ -172,6 +172,7 @@ def test_table2_writes_the_table_json_and_boxplots(tmp_path: Path) -> None:
     config = Table2Config(
         out=tmp_path,
         seeds=(0,),
+        train_seeds=(0,),
         epochs=2,
         demo_duration_s=30.0,
         rows=(("lstm", "RA"), ("svm", "RA")),
@@ -190,5 +191,27 @@ def test_table2_writes_the_table_json_and_boxplots(tmp_path: Path) -> None:
     assert "| dropouts | baseline |" in table
     for name in ("boxplot-angle.png", "boxplot-speed.png"):
         assert (tmp_path / name).read_bytes()[:8] == PNG_MAGIC
-    assert (tmp_path / "policies" / "lstm-RA" / "checkpoint.json").exists()
+    assert (tmp_path / "policies" / "lstm-RA-train0" / "checkpoint.json").exists()
+    assert report["demonstration"]["perturbed"] is True
     assert len(list((tmp_path / "runs").rglob("*.mcap"))) == 4 + 3
+
+
+def test_table2_pools_the_runs_of_every_training_seed(tmp_path: Path) -> None:
+    config = Table2Config(
+        out=tmp_path,
+        seeds=(0, 1),
+        train_seeds=(0, 1),
+        epochs=1,
+        demo_duration_s=20.0,
+        rows=(("mlp", "RA"),),
+        experiments=("line",),
+        robustness=(),
+    )
+    report = run_table2(config)
+    runs = report["controllers"]["mlp-RA"]["line"]["seeds"]
+    assert len(runs) == 4  # 2 policies x 2 simulation seeds
+    assert {Path(r["session"]).name for r in runs} == {
+        f"mlp-RA-train{t}-line-seed{s}.mcap" for t in (0, 1) for s in (0, 1)
+    }
+    assert report["controllers"]["mlp-RA"]["line"]["mean"]["runs"] == 4
+    assert len(report["controllers"]["baseline"]["line"]["seeds"]) == 2

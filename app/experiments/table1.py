@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from app.sim.disturbance import DisturbanceConfig
 from app.simulate import SimulateConfig, run_simulation
 from recorder.reader import read_session
 from trainer.config import PresetName, TrainConfig
@@ -62,6 +63,8 @@ class Table1Config:
     epochs: int | None = None
     """Caps the torch models' epochs (tests and quick looks); ``None``: the preset's."""
     rows: tuple[Row, ...] = ROWS
+    perturb: bool = True
+    """Record the demonstrations with a DART-style disturbance (see :func:`make_demonstration`)."""
 
     def __post_init__(self) -> None:
         if self.iterations < 1:
@@ -103,9 +106,16 @@ def _std(values: list[float]) -> float:
     return statistics.stdev(values) if len(values) > 1 else 0.0
 
 
-def make_demonstration(folder: Path, seed: int, duration_s: float) -> tuple[Path, dict[str, float]]:
-    """Record the demonstration set (the synthetic demonstrator on ``random``); return it and its ranges."""
-    path = folder / f"demo-random-seed{seed}.mcap"
+def make_demonstration(
+    folder: Path, seed: int, duration_s: float, perturb: bool = True
+) -> tuple[Path, dict[str, float]]:
+    """Record the demonstration set (the synthetic demonstrator on ``random``); return it and its ranges.
+
+    ``perturb``: DART-style, the chair executes the demonstrator's command plus a small disturbance
+    (:mod:`app.sim.disturbance`), so the demonstrations show recoveries; the recorded command is the
+    demonstrator's own.
+    """
+    path = folder / f"demo-random-seed{seed}{'-perturbed' if perturb else ''}.mcap"
     if not path.exists():
         run_simulation(
             SimulateConfig(
@@ -114,7 +124,8 @@ def make_demonstration(folder: Path, seed: int, duration_s: float) -> tuple[Path
                 controller="expert",
                 duration_s=duration_s,
                 seed=seed,
-                session_name=f"table1 demonstration (random, seed {seed})",
+                session_name=f"demonstration set (random, seed {seed}{', perturbed' if perturb else ''})",
+                disturbance=DisturbanceConfig() if perturb else None,
             )
         )
     arrays = read_session(path)
@@ -135,7 +146,9 @@ def run_table1(config: Table1Config, on_run: Callable[[str], None] | None = None
     ``on_run`` is told about each finished run (a progress bar's hook).
     """
     config.out.mkdir(parents=True, exist_ok=True)
-    demo, demo_stats = make_demonstration(config.out, config.demo_seed, config.demo_duration_s)
+    demo, demo_stats = make_demonstration(
+        config.out, config.demo_seed, config.demo_duration_s, config.perturb
+    )
     results = []
     for model, inputs in config.rows:
         row = RowResult(model, inputs)
@@ -156,7 +169,12 @@ def run_table1(config: Table1Config, on_run: Callable[[str], None] | None = None
     report = {
         "preset": config.preset,
         "iterations": config.iterations,
-        "demonstration": {"path": demo.name, "seed": config.demo_seed, **demo_stats},
+        "demonstration": {
+            "path": demo.name,
+            "seed": config.demo_seed,
+            "perturbed": config.perturb,
+            **demo_stats,
+        },
         "rows": results,
     }
     (config.out / "table1.json").write_text(json.dumps(report, indent=2) + "\n")
@@ -170,7 +188,8 @@ def format_table1(report: dict[str, Any]) -> str:
         f"# Table I, reproduced (preset `{report['preset']}`, {report['iterations']} iterations)",
         "",
         f"Demonstration: {demo['seconds']:.0f} s of the `random` scenario (seed {demo['seed']}), the "
-        f"synthetic demonstrator driving; leader {demo['distance_min_m']:.2f}–{demo['distance_max_m']:.2f} m "
+        f"synthetic demonstrator driving{' (DART-perturbed chair)' if demo.get('perturbed') else ''}; "
+        f"leader {demo['distance_min_m']:.2f}–{demo['distance_max_m']:.2f} m "
         f"away (mean {demo['distance_mean_m']:.2f} m). MSE over (v, ω) in (m/s)² and (rad/s)², "
         "chronological 80/20 split. The paper's figures are from real demonstrations.",
         "",

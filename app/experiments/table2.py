@@ -19,7 +19,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -55,8 +55,16 @@ ROBUSTNESS_CONTROLLERS: tuple[str, ...] = ("lstm-RA", "baseline", "expert")
 class Table2Config:
     out: Path
     seeds: tuple[int, ...] = (0, 1, 2)
+    """Simulation seeds: each trained policy drives each experiment once per seed."""
     preset: PresetName = "default"
-    train_seed: int = 0
+    train_seeds: tuple[int, ...] = (0, 1, 2)
+    """Training seeds: a row's figures pool every (training seed, simulation seed) run, because one
+    training seed's closed-loop figures vary as much as the rows differ."""
+    test_fraction: float = 0.05
+    """Held back from training. Small: a policy that drives should learn from (nearly) everything; the
+    offline test MSE is Table I's business."""
+    perturb: bool = True
+    """Record the demonstrations with a DART-style disturbance (``table1.make_demonstration``)."""
     demo_seed: int = 0
     demo_duration_s: float = 110.0
     epochs: int | None = None
@@ -66,8 +74,8 @@ class Table2Config:
     robustness: tuple[str, ...] = ROBUSTNESS_PROFILES
 
     def __post_init__(self) -> None:
-        if not self.seeds:
-            raise ValueError("at least one seed is needed")
+        if not self.seeds or not self.train_seeds:
+            raise ValueError("at least one simulation seed and one training seed are needed")
         unknown = [row for row in self.rows if row not in PAPER]
         if unknown:
             raise ValueError(f"not rows of Table II: {unknown}")
@@ -77,32 +85,39 @@ def row_label(row: Row) -> str:
     return f"{row[0]}-{row[1]}"
 
 
-def train_rows(config: Table2Config, demo: Path, on_step: Callable[[str], None] | None) -> dict[str, Path]:
-    """Train (or reuse) one checkpoint per row under ``out/policies``; return label -> directory."""
+def train_rows(
+    config: Table2Config, demo: Path, on_step: Callable[[str], None] | None
+) -> dict[str, list[Path]]:
+    """Train (or reuse) one checkpoint per row and training seed under ``out/policies``.
+
+    Returns row label -> checkpoint directories (one per training seed).
+    """
     from trainer.checkpoint import save_checkpoint
     from trainer.train import train
 
     folder = config.out / "policies"
     folder.mkdir(parents=True, exist_ok=True)
-    checkpoints = {}
+    checkpoints: dict[str, list[Path]] = {}
     for model, inputs in config.rows:
         label = row_label((model, inputs))
-        path = folder / label
-        if not (path / "checkpoint.json").exists():
-            result = train(
-                [demo],
-                TrainConfig(
-                    model=model,
-                    inputs=inputs,
-                    preset=config.preset,
-                    seed=config.train_seed,
-                    epochs=config.epochs,
-                ),
-            )
-            save_checkpoint(result, path, overwrite=True)
-        checkpoints[label] = path
-        if on_step is not None:
-            on_step(f"trained {label}")
+        for seed in config.train_seeds:
+            path = folder / f"{label}-train{seed}"
+            if not (path / "checkpoint.json").exists():
+                result = train(
+                    [demo],
+                    TrainConfig(
+                        model=model,
+                        inputs=inputs,
+                        preset=config.preset,
+                        seed=seed,
+                        epochs=config.epochs,
+                        test_fraction=config.test_fraction,
+                    ),
+                )
+                save_checkpoint(result, path, overwrite=True)
+            checkpoints.setdefault(label, []).append(path)
+            if on_step is not None:
+                on_step(f"trained {label} (seed {seed})")
     return checkpoints
 
 
@@ -111,30 +126,38 @@ def run_table2(config: Table2Config, on_step: Callable[[str], None] | None = Non
     from app.evaluation.figures import boxplots
 
     config.out.mkdir(parents=True, exist_ok=True)
-    demo, demo_stats = make_demonstration(config.out, config.demo_seed, config.demo_duration_s)
+    demo, demo_stats = make_demonstration(
+        config.out, config.demo_seed, config.demo_duration_s, config.perturb
+    )
     checkpoints = train_rows(config, demo, on_step)
     target = _demo_true_distance(demo)
-    controllers: dict[str, str] = {**{k: str(v) for k, v in checkpoints.items()}}
-    controllers["baseline"] = "baseline"
-    controllers["expert"] = "expert"
+    controllers: dict[str, list[str]] = {
+        label: [str(p) for p in paths] for label, paths in checkpoints.items()
+    }
+    controllers["baseline"] = ["baseline"]
+    controllers["expert"] = ["expert"]
 
     def run(label: str, experiment: str, sensor: str) -> EvaluationResult:
-        result = evaluate(
-            EvaluateConfig(
-                controller=controllers[label],
-                scenario=experiment,
-                out=config.out / "runs" / label,
-                seeds=config.seeds,
-                sensor=sensor,
-                target_distance_m=target,
-                label=label,
-                figures=sensor == "nominal",
-                overwrite=True,
+        results = [
+            evaluate(
+                EvaluateConfig(
+                    controller=controller,
+                    scenario=experiment,
+                    out=config.out / "runs" / label,
+                    seeds=config.seeds,
+                    sensor=sensor,
+                    target_distance_m=target,
+                    label=Path(controller).name if controller not in ("baseline", "expert") else label,
+                    figures=sensor == "nominal",
+                    overwrite=True,
+                )
             )
-        )
+            for controller in controllers[label]
+        ]
         if on_step is not None:
             on_step(f"{label} on {experiment} ({sensor})")
-        return result
+        first = results[0]
+        return replace(first, runs=[run for result in results for run in result.runs])
 
     nominal: dict[str, dict[str, EvaluationResult]] = {
         e: {label: run(label, e, "nominal") for label in controllers} for e in config.experiments
@@ -158,7 +181,8 @@ def run_table2(config: Table2Config, on_step: Callable[[str], None] | None = Non
     report = {
         "preset": config.preset,
         "seeds": list(config.seeds),
-        "train_seed": config.train_seed,
+        "train_seeds": list(config.train_seeds),
+        "test_fraction": config.test_fraction,
         "target_distance_m": target,
         "demonstration": {"path": demo.name, "seed": config.demo_seed, **demo_stats},
         "experiments": list(config.experiments),
@@ -201,11 +225,16 @@ def format_table2(report: dict[str, Any]) -> str:
     seeds = report["seeds"]
     demo = report["demonstration"]
     lines = [
-        f"# Table II, reproduced (preset `{report['preset']}`, seeds {', '.join(map(str, seeds))})",
+        f"# Table II, reproduced (preset `{report['preset']}`, "
+        f"simulation seeds {', '.join(map(str, seeds))}, "
+        f"training seeds {', '.join(map(str, report['train_seeds']))})",
         "",
         f"Policies trained on the paper's demonstration set: {demo['seconds']:.0f} s of `random` (seed "
-        f"{demo['seed']}), the synthetic demonstrator driving. Every controller drives each experiment "
-        f"once per seed in the simulator; figures are means over the seeds, from ground truth. Distance "
+        f"{demo['seed']}), the synthetic demonstrator driving"
+        f"{' a DART-perturbed chair' if demo.get('perturbed') else ''}, "
+        f"{100 * (1 - report['test_fraction']):.0f} % of it for training. Each trained policy (one per "
+        "training seed) and the two references drive each experiment once per simulation seed; figures "
+        "are means over all those runs, from ground truth. Distance "
         f"MAE against {report['target_distance_m']:.2f} m for every row (the demonstrations' mean true "
         "following distance). Ours, then the paper's (real chair) in brackets.",
         "",

@@ -68,9 +68,9 @@ class DemonstratorConfig:
     """Gap behind a standing leader."""
     distance_rate_gain: float = 0.3
     """m/s of forward speed per m/s of distance rate."""
-    bearing_gain_rps: float = 2.5
-    bearing_rate_gain: float = 0.3
-    bearing_integral_gain: float = 0.5
+    bearing_gain_rps: float = 2.0
+    bearing_rate_gain: float = 0.4
+    bearing_integral_gain: float = 0.7
     """rad/s of yaw rate per rad·s of the leaky integral of the bearing (0: none)."""
     bearing_integral_time_s: float = 3.0
     """Leak time constant of the bearing integral (it weighs the last 2 s at 1 - e^(-2/3) = 49 %)."""

@@ -26,6 +26,7 @@ class Stream(enum.IntEnum):
     SCENARIO = 0
     RADIO_1 = 1
     RADIO_2 = 2
+    DISTURBANCE = 3
 
 
 def stream_rng(seed: int, stream: Stream | int) -> np.random.Generator:
