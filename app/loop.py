@@ -269,7 +269,14 @@ class ControlLoop:
         events.extend(selection.events)
         uwb_fresh = observation.is_fresh(self.safety.config.uwb_max_age_s)
         safe = self.safety.filter(
-            SafetyInput(selection.command, selection.human_drives, human_age, uwb_fresh), dt
+            SafetyInput(
+                selection.command,
+                selection.human_drives,
+                human_age,
+                uwb_fresh,
+                observation.nearest_range(self.safety.config.uwb_max_age_s),
+            ),
+            dt,
         )
         events.extend(safe.events)
         self.base.apply(safe.command, now)

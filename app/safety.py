@@ -14,6 +14,9 @@ Softer conditions ramp: with stale or invalid UWB while a controller drives, the
 for ``uwb_hold_s`` (a short dropout should not jolt the rider), then the chair decelerates to a stop at
 ``decel_max``. With nothing asking for motion the output also ramps to zero.
 
+A controller whose leader is further than ``leader_max_range_m`` (lost, or the policy drives away from
+it) also decelerates to a stop.
+
 Stale UWB does not stop a human who drives by eye (``manual``/``shadow`` or a takeover); it is only
 flagged. Anything the layer cannot vouch for stops the chair.
 """
@@ -34,14 +37,16 @@ _SPEED_LIMIT = int(TickFlag.SPEED_LIMIT)
 _ACCEL_LIMIT = int(TickFlag.ACCEL_LIMIT)
 _NO_COMMAND = int(TickFlag.NO_COMMAND)
 _HOLDING = int(TickFlag.HOLDING)
+_LEADER_FAR = int(TickFlag.LEADER_FAR)
 _HARD_STOPS = _ESTOP | _WATCHDOG | _NONFINITE
 _TRANSITIONS: tuple[tuple[int, EventKind, EventKind | None], ...] = (
     (_ESTOP, EventKind.ESTOP, EventKind.ESTOP_RESET),
     (_WATCHDOG, EventKind.WATCHDOG, EventKind.WATCHDOG_CLEARED),
     (_STALE_UWB, EventKind.STALE_SENSOR, EventKind.SENSOR_RECOVERED),
     (_NONFINITE, EventKind.NONFINITE_COMMAND, None),
+    (_LEADER_FAR, EventKind.LEADER_LOST, EventKind.LEADER_FOUND),
 )
-_WATCHED = _ESTOP | _WATCHDOG | _STALE_UWB | _NONFINITE
+_WATCHED = _ESTOP | _WATCHDOG | _STALE_UWB | _NONFINITE | _LEADER_FAR
 _MAX_DT_S = 0.1
 """A longer gap between ticks (a stalled loop) is treated as this long, so ramps stay gentle."""
 
@@ -68,13 +73,16 @@ class SafetyConfig:
     """A radio reading older than this is stale."""
     uwb_hold_s: float = 0.3
     """While a controller drives, hold the last output this long on stale UWB before stopping."""
+    leader_max_range_m: float = 6.0
+    """While a controller drives, a leader further than this (nearest valid range) is lost: stop. Follow-me
+    keeps about 2 m; a policy that lost its leader must not drive on (an SVM did, on the square)."""
 
     def __post_init__(self) -> None:
         for name in ("v_max", "v_reverse_max", "omega_max", "accel_max", "decel_max", "alpha_max"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"SafetyConfig.{name} must be a finite number >= 0, got {value!r}")
-        for name in ("watchdog_s", "uwb_max_age_s", "uwb_hold_s"):
+        for name in ("watchdog_s", "uwb_max_age_s", "uwb_hold_s", "leader_max_range_m"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"SafetyConfig.{name} must be a finite number > 0, got {value!r}")
@@ -92,6 +100,8 @@ class SafetyInput:
     """Age of the operator's latest input."""
     uwb_fresh: bool
     """At least one radio has a valid reading younger than ``uwb_max_age_s``."""
+    leader_range_m: float = math.inf
+    """The nearest fresh, valid range (inf when there is none)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -170,6 +180,9 @@ class SafetyLayer:
             else:
                 flags |= _UWB_STOP
                 output = self._ramp(STOP, dt)
+        elif not inp.human_drives and inp.leader_range_m > cfg.leader_max_range_m:
+            flags |= _LEADER_FAR
+            output = self._ramp(STOP, dt)
         else:
             clipped = self._clip(request)
             if clipped != request:

@@ -68,6 +68,9 @@ class TickFlag(enum.IntFlag):
     """Nothing asked for motion on this tick (no controller, no operator): the output is zero."""
     HOLDING = 1 << 9
     """UWB is stale but within the hold time: the last command is held."""
+    LEADER_FAR = 1 << 10
+    """A controller drives and the leader is further than the safety layer's ``leader_max_range_m``
+    (it is lost, or the policy is driving away): decelerating to a stop."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -118,6 +121,12 @@ class Observation:
     def is_fresh(self, max_age_s: float) -> bool:
         """True when at least one radio has a valid range no older than ``max_age_s``."""
         return any(r.range_valid and r.age_s <= max_age_s for r in self.radios)
+
+    def nearest_range(self, max_age_s: float) -> float:
+        """The shortest valid range no older than ``max_age_s`` (inf when there is none)."""
+        return min(
+            (r.range_m for r in self.radios if r.range_valid and r.age_s <= max_age_s), default=math.inf
+        )
 
 
 @dataclass(frozen=True, slots=True)
@@ -170,6 +179,8 @@ class EventKind(enum.Enum):
     NOTE = "note"
     CONTROLLER_ERROR = "controller_error"
     SINK_ERROR = "sink_error"
+    LEADER_LOST = "leader_lost"
+    LEADER_FOUND = "leader_found"
 
 
 @dataclass(frozen=True, slots=True)

@@ -6,12 +6,16 @@ import json
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 
+from app.evaluation.metrics import run_series
 from app.evaluation.runner import EvaluateConfig, evaluate
 from app.experiments.table2 import Table2Config, format_table2, run_table2
+from app.safety import SafetyConfig
 from app.sim.uwb import SENSOR_PROFILES, UwbSensorConfig
-from recorder.model import Mode
+from app.simulate import SimulateConfig, run_simulation
+from recorder.model import Command, EventKind, Mode, Observation, TickFlag
 from recorder.reader import read_session
 from tests.test_cli import followme, one_json_object
 from tests.test_trainer_helpers import scratch, trained
@@ -215,3 +219,26 @@ def test_table2_pools_the_runs_of_every_training_seed(tmp_path: Path) -> None:
     }
     assert report["controllers"]["mlp-RA"]["line"]["mean"]["runs"] == 4
     assert len(report["controllers"]["baseline"]["line"]["seeds"]) == 2
+
+
+def test_a_policy_that_loses_its_leader_is_stopped_by_the_safety_layer(tmp_path: Path) -> None:
+    """A controller that drives straight on while the leader turns away is stopped once it is 6 m off."""
+
+    class StraightOn:
+        def reset(self) -> None:
+            pass
+
+        def step(self, observation: Observation) -> Command:
+            return Command(0.6, 0.0)
+
+    out = tmp_path / "lost.mcap"
+    run_simulation(
+        SimulateConfig(out=out, scenario="square", controller="policy", policy=StraightOn(), duration_s=30.0)
+    )
+    series = run_series(arrays := read_session(out))
+    far = (arrays.flags & int(TickFlag.LEADER_FAR)) != 0
+    assert far.any()
+    first = int(np.argmax(far))
+    assert series.distance_m[first] > SafetyConfig().leader_max_range_m - 0.6  # ranges carry a bias
+    assert np.nanmax(np.abs(series.speed_mps[first + 100 :])) < 0.02  # stopped, stays stopped
+    assert EventKind.LEADER_LOST in [e.kind for e in arrays.events]

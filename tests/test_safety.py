@@ -16,9 +16,15 @@ CFG = SafetyConfig()
 
 
 def drive(
-    layer: SafetyLayer, cmd: Command | None, *, human: bool = False, age: float = 0.0, fresh: bool = True
+    layer: SafetyLayer,
+    cmd: Command | None,
+    *,
+    human: bool = False,
+    age: float = 0.0,
+    fresh: bool = True,
+    leader_m: float = 2.0,
 ) -> SafetyOutput:
-    return layer.filter(SafetyInput(cmd, human, age, fresh), DT)
+    return layer.filter(SafetyInput(cmd, human, age, fresh, leader_m), DT)
 
 
 def settle(layer: SafetyLayer, cmd: Command | None, ticks: int = 200, **kw) -> Command:
@@ -133,6 +139,26 @@ def test_stale_uwb_does_not_stop_a_human_driver_but_is_flagged():
     out = settle(layer, Command(0.7, 0.0), human=True, fresh=False)
     assert out == Command(0.7, 0.0)
     assert TickFlag.STALE_UWB in drive(layer, Command(0.7, 0.0), human=True, fresh=False).flags
+
+
+def test_a_controller_whose_leader_is_too_far_stops():
+    layer = SafetyLayer()
+    settle(layer, Command(1.0, 0.3))
+    far = CFG.leader_max_range_m + 0.5
+    first = drive(layer, Command(1.0, 0.3), leader_m=far)
+    assert TickFlag.LEADER_FAR in first.flags
+    assert [e.kind for e in first.events] == [EventKind.LEADER_LOST]
+    assert first.command.v == pytest.approx(1.0 - CFG.decel_max * DT)
+    assert settle(layer, Command(1.0, 0.3), leader_m=far) == Command(0.0, 0.0)
+    back = drive(layer, Command(1.0, 0.3), leader_m=2.0)
+    assert TickFlag.LEADER_FAR not in back.flags
+    assert [e.kind for e in back.events] == [EventKind.LEADER_FOUND]
+
+
+def test_a_far_leader_does_not_stop_a_human_driver():
+    layer = SafetyLayer()
+    out = settle(layer, Command(0.7, 0.0), human=True, leader_m=CFG.leader_max_range_m * 3)
+    assert out == Command(0.7, 0.0)
 
 
 def test_no_request_ramps_to_a_stop():
