@@ -24,11 +24,11 @@ How it drives, and why:
   with ``cos(bearing)`` (no driving ahead while the leader is off to the side) and never goes negative
   except when the leader comes closer than ``reverse_distance_m`` (0.8 m): then it backs off gently, at
   most ``max_reverse_mps``. Steering: ``ω = k_b·bearing + k_br·bearing_rate + k_i·I``, where ``I`` is a
-  leaky integral of the bearing (time constant ``bearing_integral_time_s``, 3 s): a person keeps turning
+  leaky integral of the bearing (time constant ``bearing_integral_time_s``, 2 s): a person keeps turning
   until the leader is straight ahead. Without it the steering is proportional and a sustained turn
   leaves a steady offset of ``yaw rate / k_b`` (the eight's 1/3 rad/s at ``k_b`` 1.6: 12°); a higher
   proportional gain instead oscillates, the loop's delays (reaction, smoothing, the chair's lag) allow
-  no more. The leak keeps the memory short (half of it within the LSTM's 2 s window), so what the
+  no more. The leak keeps the memory short (63 % of it within the LSTM's 2 s window), so what the
   demonstrations show stays learnable from the radios' recent history.
 - **Human timing**: the command is smoothed (first order, ``smoothing_s`` 0.05 s), its changes are
   limited (``max_accel_mps2`` 0.5, ``max_decel_mps2`` 0.9, ``max_yaw_accel_rps2``: a person drives
@@ -70,10 +70,10 @@ class DemonstratorConfig:
     """m/s of forward speed per m/s of distance rate."""
     bearing_gain_rps: float = 2.0
     bearing_rate_gain: float = 0.4
-    bearing_integral_gain: float = 0.7
+    bearing_integral_gain: float = 1.05
     """rad/s of yaw rate per rad·s of the leaky integral of the bearing (0: none)."""
-    bearing_integral_time_s: float = 3.0
-    """Leak time constant of the bearing integral (it weighs the last 2 s at 1 - e^(-2/3) = 49 %)."""
+    bearing_integral_time_s: float = 2.0
+    """Leak time constant of the bearing integral (the last 2 s, an LSTM's window, hold 1 - e^-1 = 63 %)."""
     reverse_distance_m: float = 0.8
     """Closer than this, it backs off."""
     max_reverse_mps: float = 0.3
