@@ -1,8 +1,9 @@
 """The ``followme`` command line: thin subcommands over library functions.
 
 Start-up matters in the field (``followme info`` on a fresh recording should answer at once), so this
-module imports only the standard library; each subcommand imports what it needs when it runs. Heavy
-libraries (torch, sklearn, viser) are imported only by the subcommands that use them.
+module and its two helpers (``cli_common``: exit codes, argument types, output; ``cli_experiments``: the
+experiment subcommands) import only the standard library; each subcommand imports what it needs when it
+runs. Heavy libraries (torch, sklearn, viser) are imported only by the subcommands that use them.
 
 Exit codes: 0 done, 2 bad input (bad file, bad argument), 1 anything else. With ``--json`` exactly one
 JSON object goes to stdout (an ``{"error": ...}`` object on failure); progress and logs go to stderr.
@@ -14,65 +15,24 @@ import argparse
 import dataclasses
 import json
 import logging
-import math
 import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
 
-EXIT_OK = 0
-EXIT_FAILURE = 1
-EXIT_BAD_INPUT = 2
-
-
-class BadInputError(Exception):
-    """A problem with what the user gave us (exit code 2)."""
-
-
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"must be a positive, finite number, got {text!r}")
-    return value
-
-
-def _non_negative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {text!r}")
-    return value
-
-
-def _positive_int(text: str) -> int:
-    value = _non_negative_int(text)
-    if value == 0:
-        raise argparse.ArgumentTypeError("must be >= 1")
-    return value
-
-
-def _seed_list(text: str) -> tuple[int, ...]:
-    try:
-        seeds = tuple(int(part) for part in text.split(",") if part.strip())
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected seeds like 0,1,2, got {text!r}") from None
-    if not seeds or any(s < 0 for s in seeds):
-        raise argparse.ArgumentTypeError(f"expected non-negative seeds like 0,1,2, got {text!r}")
-    if len(set(seeds)) != len(seeds):
-        raise argparse.ArgumentTypeError(f"seeds repeat in {text!r}")
-    return seeds
-
-
-def _add_json(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "--json", action="store_true", help="print exactly one JSON object on stdout (logs go to stderr)"
-    )
+from app.cli_common import (
+    EXIT_BAD_INPUT,
+    EXIT_FAILURE,
+    EXIT_OK,
+    BadInputError,
+    add_json,
+    emit,
+    non_negative_int,
+    positive_float,
+    positive_int,
+)
+from app.cli_experiments import add_parsers as add_experiment_parsers
+from app.cli_experiments import cmd_evaluate, cmd_table1, cmd_table2
 
 
 def _build_parser() -> argparse.ArgumentParser:
@@ -100,12 +60,12 @@ def _build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--controller", choices=["expert", "baseline"], default="expert")
     sim.add_argument(
         "--duration",
-        type=_positive_float,
+        type=positive_float,
         default=None,
         metavar="SECONDS",
         help="session length (default: the scenario's own length; 110 s for random)",
     )
-    sim.add_argument("--seed", type=_non_negative_int, default=0)
+    sim.add_argument("--seed", type=non_negative_int, default=0)
     sim.add_argument("--out", type=Path, required=True, metavar="FILE.mcap")
     sim.add_argument("--realtime", action="store_true", help="run at 50 Hz wall time instead of at once")
     sim.add_argument("--name", default=None, help="session name (default: the file's stem)")
@@ -124,11 +84,11 @@ def _build_parser() -> argparse.ArgumentParser:
         "(the recorded command stays the demonstrator's), so the demonstrations show recoveries",
     )
     sim.add_argument("--overwrite", action="store_true", help="replace FILE if it exists")
-    _add_json(sim)
+    add_json(sim)
 
     info = sub.add_parser("info", help="summarise a session file (fast: reads the summary only)")
     info.add_argument("file", type=Path, metavar="FILE.mcap")
-    _add_json(info)
+    add_json(info)
 
     tr = sub.add_parser(
         "train",
@@ -143,92 +103,20 @@ def _build_parser() -> argparse.ArgumentParser:
     tr.add_argument(
         "--preset", choices=["default", "paper"], default="default", help="paper: MSE, Adam, lr 0.1"
     )
-    tr.add_argument("--epochs", type=_positive_int, default=None, help="cap on epochs (torch models)")
-    tr.add_argument("--seed", type=_non_negative_int, default=0)
-    tr.add_argument("--window", type=_positive_int, default=None, help="ticks per window (LSTM: 100)")
+    tr.add_argument("--epochs", type=positive_int, default=None, help="cap on epochs (torch models)")
+    tr.add_argument("--seed", type=non_negative_int, default=0)
+    tr.add_argument("--window", type=positive_int, default=None, help="ticks per window (LSTM: 100)")
     tr.add_argument("--overwrite", action="store_true", help="replace CKPT if it exists")
-    _add_json(tr)
+    add_json(tr)
 
-    t1 = sub.add_parser(
-        "table1",
-        help="reproduce the paper's Table I (offline MSE) in the simulator",
-        description="Record the paper's demonstration set in the simulator and train every model x "
-        "input set of Table I over several seeds; writes DIR/table1.md and DIR/table1.json.",
-    )
-    t1.add_argument("--out", type=Path, required=True, metavar="DIR")
-    t1.add_argument("--iterations", type=_positive_int, default=10)
-    t1.add_argument("--preset", choices=["default", "paper"], default="default")
-    t1.add_argument("--demo-seed", type=_non_negative_int, default=0)
-    t1.add_argument("--demo-duration", type=_positive_float, default=110.0, metavar="SECONDS")
-    t1.add_argument("--epochs", type=_positive_int, default=None, help="cap on epochs (quick looks)")
-    _add_json(t1)
-
-    ev = sub.add_parser(
-        "evaluate",
-        help="drive a controller around a scenario in the simulator and measure it (closed loop)",
-        description="Run the controller closed loop in the simulator once per seed (simulated clock), "
-        "record each run as a session in DIR, and write its metrics (angle and distance errors, ride "
-        "comfort, minimum distance) and a figure per run (trajectory, distance, angular offset, speed).",
-    )
-    ev.add_argument(
-        "--controller",
-        required=True,
-        metavar="{baseline,expert,CKPT}",
-        help="baseline (hand-tuned), expert (the synthetic demonstrator: the bound imitation can reach) "
-        "or a checkpoint directory written by followme train",
-    )
-    ev.add_argument("--scenario", required=True, help="eight, square, line, random, or a CSV file t,x,y")
-    ev.add_argument("--seeds", type=_seed_list, default=(0, 1, 2), metavar="0,1,2", help="default: 0,1,2")
-    ev.add_argument("--duration", type=_positive_float, default=None, metavar="SECONDS")
-    ev.add_argument(
-        "--sensor",
-        default="nominal",
-        choices=["nominal", "noisy", "nlos", "dropouts", "harsh"],
-        help="the radios' error model (default: nominal, calibrated on real data)",
-    )
-    ev.add_argument(
-        "--target-distance",
-        type=_positive_float,
-        default=None,
-        metavar="METRES",
-        help="target distance for the distance MAE (default: the checkpoint's demonstrations', the "
-        "baseline's or the demonstrator's configured distance)",
-    )
-    ev.add_argument("--out", type=Path, required=True, metavar="DIR")
-    ev.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
-    ev.add_argument("--overwrite", action="store_true", help="replace runs already in DIR")
-    _add_json(ev)
-
-    t2 = sub.add_parser(
-        "table2",
-        help="reproduce the paper's Table II (closed loop) in the simulator",
-        description="Train Table II's models on the paper's demonstration set, let each of them, the "
-        "baseline and the demonstrator drive experiments 1-3 (eight, square, line) over several seeds, "
-        "plus robustness runs with harsher radios; writes DIR/table2.md, table2.json and boxplots.",
-    )
-    t2.add_argument("--out", type=Path, required=True, metavar="DIR")
-    t2.add_argument("--seeds", type=_seed_list, default=(0, 1, 2), metavar="0,1,2")
-    t2.add_argument("--preset", choices=["default", "paper"], default="default")
-    t2.add_argument(
-        "--train-seeds", type=_seed_list, default=(0, 1, 2), metavar="0,1,2", help="one policy per seed"
-    )
-    t2.add_argument("--epochs", type=_positive_int, default=None, help="cap on epochs (quick looks)")
-    t2.add_argument("--no-robustness", action="store_true", help="skip the harsher-radio rows")
-    _add_json(t2)
+    add_experiment_parsers(sub)
 
     rec = sub.add_parser("recover", help="rebuild a readable, indexed session from a truncated file")
     rec.add_argument("src", type=Path, metavar="IN.mcap")
     rec.add_argument("dst", type=Path, metavar="OUT.mcap")
     rec.add_argument("--overwrite", action="store_true", help="replace OUT if it exists")
-    _add_json(rec)
+    add_json(rec)
     return parser
-
-
-def _emit(args: argparse.Namespace, payload: dict[str, Any], text: str) -> None:
-    if getattr(args, "json", False):
-        sys.stdout.write(json.dumps(payload, default=str) + "\n")
-    else:
-        sys.stdout.write(text + ("\n" if not text.endswith("\n") else ""))
 
 
 def _check_output(path: Path, overwrite: bool) -> None:
@@ -278,7 +166,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     if target != args.out:
         os.replace(target, args.out)
         result = dataclasses.replace(result, path=args.out)
-    _emit(args, result.as_dict(), result.describe())
+    emit(args, result.as_dict(), result.describe())
     return EXIT_OK
 
 
@@ -286,7 +174,7 @@ def _cmd_info(args: argparse.Namespace) -> int:
     from recorder.info import format_info, session_info
 
     info = session_info(args.file)
-    _emit(args, info, format_info(info))
+    emit(args, info, format_info(info))
     return EXIT_OK
 
 
@@ -297,7 +185,7 @@ def _cmd_recover(args: argparse.Namespace) -> int:
         raise BadInputError("IN and OUT are the same file; recover never overwrites its source")
     _check_output(args.dst, args.overwrite)
     report = recover(args.src, args.dst, overwrite=args.overwrite)
-    _emit(args, report.as_dict(), report.describe())
+    emit(args, report.as_dict(), report.describe())
     return EXIT_OK
 
 
@@ -337,98 +225,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         f"  demonstrations' mean following distance {result.mean_following_distance_m:.2f} m\n"
         f"  checkpoint: {path}"
     )
-    _emit(args, payload, text)
-    return EXIT_OK
-
-
-def _cmd_table1(args: argparse.Namespace) -> int:
-    from app.experiments.table1 import Table1Config, format_table1, run_table1
-
-    config = Table1Config(
-        out=args.out,
-        iterations=args.iterations,
-        preset=args.preset,
-        demo_seed=args.demo_seed,
-        demo_duration_s=args.demo_duration,
-        epochs=args.epochs,
-    )
-    runs = len(config.rows) * config.iterations
-    from tqdm import tqdm
-
-    with tqdm(total=runs, unit="run", leave=False) as bar:
-
-        def step(label: str) -> None:
-            bar.set_description(label)
-            bar.update(1)
-
-        report = run_table1(config, on_run=step)
-    _emit(args, report, format_table1(report) + f"\nwrote {args.out / 'table1.md'} and table1.json")
-    return EXIT_OK
-
-
-def _cmd_evaluate(args: argparse.Namespace) -> int:
-    from app.evaluation.runner import BUILTIN_CONTROLLERS, EvaluateConfig, evaluate, summary_path
-
-    if args.controller not in BUILTIN_CONTROLLERS and not Path(args.controller).is_dir():
-        raise BadInputError(
-            f"--controller {args.controller!r}: not baseline or expert, and no checkpoint directory there"
-        )
-    if args.out.exists() and not args.out.is_dir():
-        raise BadInputError(f"{args.out} exists and is not a directory")
-    try:
-        config = EvaluateConfig(
-            controller=args.controller,
-            scenario=args.scenario,
-            out=args.out,
-            seeds=args.seeds,
-            duration_s=args.duration,
-            sensor=args.sensor,
-            target_distance_m=args.target_distance,
-            figures=not args.no_figures,
-            overwrite=args.overwrite,
-        )
-    except ValueError as exc:
-        raise BadInputError(str(exc)) from exc
-    from tqdm import tqdm
-
-    with tqdm(total=len(config.seeds), unit="run", leave=False, disable=None) as bar:
-        try:
-            result = evaluate(config, on_run=lambda record: bar.update(1))
-        except (ValueError, FileExistsError, FileNotFoundError) as exc:
-            raise BadInputError(str(exc)) from exc
-    payload = result.as_dict()
-    summary = summary_path(config)
-    payload["metrics_file"] = str(summary)
-    summary.write_text(json.dumps(payload, indent=2) + "\n")
-    _emit(args, payload, result.describe() + f"\n  metrics in {summary}")
-    return EXIT_OK
-
-
-def _cmd_table2(args: argparse.Namespace) -> int:
-    from app.experiments.table2 import Table2Config, format_table2, run_table2
-
-    config = Table2Config(
-        out=args.out,
-        seeds=args.seeds,
-        preset=args.preset,
-        train_seeds=args.train_seeds,
-        epochs=args.epochs,
-        robustness=() if args.no_robustness else Table2Config.robustness,
-    )
-    from tqdm import tqdm
-
-    total = len(config.rows) * (len(config.train_seeds) + len(config.experiments)) + 2 * len(
-        config.experiments
-    )
-    total += len(config.robustness) * len(config.experiments) * 3
-    with tqdm(total=total, unit="step", leave=False, disable=None) as bar:
-
-        def step(label: str) -> None:
-            bar.set_description(label)
-            bar.update(1)
-
-        report = run_table2(config, on_step=step)
-    _emit(args, report, format_table2(report) + f"\nwrote {args.out / 'table2.md'}, table2.json and boxplots")
+    emit(args, payload, text)
     return EXIT_OK
 
 
@@ -437,9 +234,9 @@ _COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
     "info": _cmd_info,
     "recover": _cmd_recover,
     "train": _cmd_train,
-    "table1": _cmd_table1,
-    "evaluate": _cmd_evaluate,
-    "table2": _cmd_table2,
+    "table1": cmd_table1,
+    "evaluate": cmd_evaluate,
+    "table2": cmd_table2,
 }
 
 

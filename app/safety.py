@@ -101,7 +101,7 @@ class SafetyInput:
     uwb_fresh: bool
     """At least one radio has a valid reading younger than ``uwb_max_age_s``."""
     leader_range_m: float = math.inf
-    """The nearest fresh, valid range (inf when there is none)."""
+    """The nearest fresh, valid range (inf when there is none: then the stale-UWB rules decide)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -180,7 +180,7 @@ class SafetyLayer:
             else:
                 flags |= _UWB_STOP
                 output = self._ramp(STOP, dt)
-        elif not inp.human_drives and inp.leader_range_m > cfg.leader_max_range_m:
+        elif not inp.human_drives and cfg.leader_max_range_m < inp.leader_range_m < math.inf:
             flags |= _LEADER_FAR
             output = self._ramp(STOP, dt)
         else:

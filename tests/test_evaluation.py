@@ -218,6 +218,7 @@ def test_table2_pools_the_runs_of_every_training_seed(tmp_path: Path) -> None:
         f"mlp-RA-train{t}-line-seed{s}.mcap" for t in (0, 1) for s in (0, 1)
     }
     assert report["controllers"]["mlp-RA"]["line"]["mean"]["runs"] == 4
+    assert report["controllers"]["mlp-RA"]["line"]["label"] == "mlp-RA"
     assert len(report["controllers"]["baseline"]["line"]["seeds"]) == 2
 
 

@@ -49,7 +49,7 @@ def test_random_differs_across_seeds():
 
 
 def test_seed_streams_are_children_of_one_seed_sequence():
-    children = np.random.SeedSequence(11).spawn(3)
+    children = np.random.SeedSequence(11).spawn(len(Stream))
     for stream in Stream:
         expected = np.random.Generator(np.random.PCG64(children[stream])).random(4)
         np.testing.assert_array_equal(stream_rng(11, stream).random(4), expected)

@@ -157,7 +157,11 @@ def run_table2(config: Table2Config, on_step: Callable[[str], None] | None = Non
         if on_step is not None:
             on_step(f"{label} on {experiment} ({sensor})")
         first = results[0]
-        return replace(first, runs=[run for result in results for run in result.runs])
+        if len(results) == 1:
+            return first
+        # One row pools its policies' runs; name the row, not its first checkpoint.
+        pooled = replace(first.config, controller=label, label=label)
+        return replace(first, config=pooled, runs=[run for result in results for run in result.runs])
 
     nominal: dict[str, dict[str, EvaluationResult]] = {
         e: {label: run(label, e, "nominal") for label in controllers} for e in config.experiments
@@ -184,7 +188,12 @@ def run_table2(config: Table2Config, on_step: Callable[[str], None] | None = Non
         "train_seeds": list(config.train_seeds),
         "test_fraction": config.test_fraction,
         "target_distance_m": target,
-        "demonstration": {"path": demo.name, "seed": config.demo_seed, **demo_stats},
+        "demonstration": {
+            "path": demo.name,
+            "seed": config.demo_seed,
+            "perturbed": config.perturb,
+            **demo_stats,
+        },
         "experiments": list(config.experiments),
         "controllers": {
             label: {e: nominal[e][label].as_dict() for e in config.experiments} for label in controllers

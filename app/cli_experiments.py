@@ -1,0 +1,187 @@
+"""The experiment subcommands: ``followme table1``, ``followme evaluate`` and ``followme table2``.
+
+They drive the simulator and the trainer for many runs; like every subcommand they import the heavy
+libraries only when they run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from app.cli_common import (
+    EXIT_OK,
+    BadInputError,
+    add_json,
+    emit,
+    non_negative_int,
+    positive_float,
+    positive_int,
+    seed_list,
+)
+
+
+def add_parsers(sub: Any) -> None:
+    """Add ``table1``, ``evaluate`` and ``table2`` to the ``followme`` subparsers."""
+    t1 = sub.add_parser(
+        "table1",
+        help="reproduce the paper's Table I (offline MSE) in the simulator",
+        description="Record the paper's demonstration set in the simulator and train every model x "
+        "input set of Table I over several seeds; writes DIR/table1.md and DIR/table1.json.",
+    )
+    t1.add_argument("--out", type=Path, required=True, metavar="DIR")
+    t1.add_argument("--iterations", type=positive_int, default=10)
+    t1.add_argument("--preset", choices=["default", "paper"], default="default")
+    t1.add_argument("--demo-seed", type=non_negative_int, default=0)
+    t1.add_argument("--demo-duration", type=positive_float, default=110.0, metavar="SECONDS")
+    t1.add_argument("--epochs", type=positive_int, default=None, help="cap on epochs (quick looks)")
+    add_json(t1)
+
+    ev = sub.add_parser(
+        "evaluate",
+        help="drive a controller around a scenario in the simulator and measure it (closed loop)",
+        description="Run the controller closed loop in the simulator once per seed (simulated clock), "
+        "record each run as a session in DIR, and write its metrics (angle and distance errors, ride "
+        "comfort, minimum distance) and a figure per run (trajectory, distance, angular offset, speed).",
+    )
+    ev.add_argument(
+        "--controller",
+        required=True,
+        metavar="{baseline,expert,CKPT}",
+        help="baseline (hand-tuned), expert (the synthetic demonstrator: the bound imitation can reach) "
+        "or a checkpoint directory written by followme train",
+    )
+    ev.add_argument("--scenario", required=True, help="eight, square, line, random, or a CSV file t,x,y")
+    ev.add_argument("--seeds", type=seed_list, default=(0, 1, 2), metavar="0,1,2", help="default: 0,1,2")
+    ev.add_argument("--duration", type=positive_float, default=None, metavar="SECONDS")
+    ev.add_argument(
+        "--sensor",
+        default="nominal",
+        choices=["nominal", "noisy", "nlos", "dropouts", "harsh"],
+        help="the radios' error model (default: nominal, calibrated on real data)",
+    )
+    ev.add_argument(
+        "--target-distance",
+        type=positive_float,
+        default=None,
+        metavar="METRES",
+        help="target distance for the distance MAE (default: the checkpoint's demonstrations', the "
+        "baseline's or the demonstrator's configured distance)",
+    )
+    ev.add_argument("--out", type=Path, required=True, metavar="DIR")
+    ev.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    ev.add_argument("--overwrite", action="store_true", help="replace runs already in DIR")
+    add_json(ev)
+
+    t2 = sub.add_parser(
+        "table2",
+        help="reproduce the paper's Table II (closed loop) in the simulator",
+        description="Train Table II's models on the paper's demonstration set, let each of them, the "
+        "baseline and the demonstrator drive experiments 1-3 (eight, square, line) over several seeds, "
+        "plus robustness runs with harsher radios; writes DIR/table2.md, table2.json and boxplots.",
+    )
+    t2.add_argument("--out", type=Path, required=True, metavar="DIR")
+    t2.add_argument("--seeds", type=seed_list, default=(0, 1, 2), metavar="0,1,2")
+    t2.add_argument("--preset", choices=["default", "paper"], default="default")
+    t2.add_argument(
+        "--train-seeds", type=seed_list, default=(0, 1, 2), metavar="0,1,2", help="one policy per seed"
+    )
+    t2.add_argument("--epochs", type=positive_int, default=None, help="cap on epochs (quick looks)")
+    t2.add_argument("--no-robustness", action="store_true", help="skip the harsher-radio rows")
+    add_json(t2)
+
+
+def cmd_table1(args: argparse.Namespace) -> int:
+    from app.experiments.table1 import Table1Config, format_table1, run_table1
+
+    config = Table1Config(
+        out=args.out,
+        iterations=args.iterations,
+        preset=args.preset,
+        demo_seed=args.demo_seed,
+        demo_duration_s=args.demo_duration,
+        epochs=args.epochs,
+    )
+    runs = len(config.rows) * config.iterations
+    from tqdm import tqdm
+
+    with tqdm(total=runs, unit="run", leave=False) as bar:
+
+        def step(label: str) -> None:
+            bar.set_description(label)
+            bar.update(1)
+
+        report = run_table1(config, on_run=step)
+    emit(args, report, format_table1(report) + f"\nwrote {args.out / 'table1.md'} and table1.json")
+    return EXIT_OK
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from app.evaluation.runner import BUILTIN_CONTROLLERS, EvaluateConfig, evaluate, summary_path
+
+    if args.controller not in BUILTIN_CONTROLLERS and not Path(args.controller).is_dir():
+        raise BadInputError(
+            f"--controller {args.controller!r}: not baseline or expert, and no checkpoint directory there"
+        )
+    if args.out.exists() and not args.out.is_dir():
+        raise BadInputError(f"{args.out} exists and is not a directory")
+    try:
+        config = EvaluateConfig(
+            controller=args.controller,
+            scenario=args.scenario,
+            out=args.out,
+            seeds=args.seeds,
+            duration_s=args.duration,
+            sensor=args.sensor,
+            target_distance_m=args.target_distance,
+            figures=not args.no_figures,
+            overwrite=args.overwrite,
+        )
+    except ValueError as exc:
+        raise BadInputError(str(exc)) from exc
+    from tqdm import tqdm
+
+    with tqdm(total=len(config.seeds), unit="run", leave=False, disable=None) as bar:
+        try:
+            result = evaluate(config, on_run=lambda record: bar.update(1))
+        except (ValueError, FileExistsError, FileNotFoundError) as exc:
+            raise BadInputError(str(exc)) from exc
+    payload = result.as_dict()
+    summary = summary_path(config)
+    payload["metrics_file"] = str(summary)
+    summary.write_text(json.dumps(payload, indent=2) + "\n")
+    emit(args, payload, result.describe() + f"\n  metrics in {summary}")
+    return EXIT_OK
+
+
+def cmd_table2(args: argparse.Namespace) -> int:
+    from app.experiments.table2 import Table2Config, format_table2, run_table2
+
+    config = Table2Config(
+        out=args.out,
+        seeds=args.seeds,
+        preset=args.preset,
+        train_seeds=args.train_seeds,
+        epochs=args.epochs,
+        robustness=() if args.no_robustness else Table2Config.robustness,
+    )
+    from tqdm import tqdm
+
+    total = len(config.rows) * (len(config.train_seeds) + len(config.experiments)) + 2 * len(
+        config.experiments
+    )
+    total += len(config.robustness) * len(config.experiments) * 3
+    with tqdm(total=total, unit="step", leave=False, disable=None) as bar:
+
+        def step(label: str) -> None:
+            bar.set_description(label)
+            bar.update(1)
+
+        report = run_table2(config, on_step=step)
+    emit(args, report, format_table2(report) + f"\nwrote {args.out / 'table2.md'}, table2.json and boxplots")
+    return EXIT_OK
+
+
+__all__ = ["add_parsers", "cmd_evaluate", "cmd_table1", "cmd_table2"]
