@@ -63,6 +63,14 @@ def add_parsers(sub: Any) -> None:
         help="the radios' error model (default: nominal, calibrated on real data)",
     )
     ev.add_argument(
+        "--hardware-seed",
+        type=non_negative_int,
+        default=None,
+        metavar="N",
+        help="the same radios (bias, noise, angle offset: those of seed N) in every run; default: each "
+        "seed its own radios. A policy trained on sessions of seed N meets the radios it learned on",
+    )
+    ev.add_argument(
         "--target-distance",
         type=positive_float,
         default=None,
@@ -135,6 +143,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
             seeds=args.seeds,
             duration_s=args.duration,
             sensor=args.sensor,
+            hardware_seed=args.hardware_seed,
             target_distance_m=args.target_distance,
             figures=not args.no_figures,
             overwrite=args.overwrite,

@@ -140,7 +140,9 @@ def session_metadata(config: SimulateConfig, sim: SimConfig, duration_s: float) 
         "radio_mounts": json.dumps([asdict(m) for m in sim.radios]),
         "sensor_model": json.dumps(asdict(sim.sensor)),
         "chair_model": json.dumps(asdict(sim.chair)),
-        "simulator": json.dumps({"leader_start_distance_m": sim.leader_start_distance_m}),
+        "simulator": json.dumps(
+            {"leader_start_distance_m": sim.leader_start_distance_m, "hardware_seed": sim.hardware_seed}
+        ),
         "safety": json.dumps(asdict(config.safety)),
         "baseline_gains": json.dumps(asdict(config.baseline)),
         "demonstrator": json.dumps(asdict(config.demonstrator)),

@@ -198,6 +198,8 @@ def test_table2_writes_the_table_json_and_boxplots(tmp_path: Path) -> None:
     assert (tmp_path / "policies" / "lstm-RA-train0" / "checkpoint.json").exists()
     assert report["demonstration"]["perturbed"] is True
     assert len(list((tmp_path / "runs").rglob("*.mcap"))) == 4 + 3
+    for run in report["controllers"]["baseline"]["line"]["seeds"]:  # the demonstration's radios
+        assert json.loads(read_session(run["session"]).metadata["simulator"])["hardware_seed"] == 0
 
 
 def test_table2_pools_the_runs_of_every_training_seed(tmp_path: Path) -> None:
@@ -215,7 +217,7 @@ def test_table2_pools_the_runs_of_every_training_seed(tmp_path: Path) -> None:
     runs = report["controllers"]["mlp-RA"]["line"]["seeds"]
     assert len(runs) == 4  # 2 policies x 2 simulation seeds
     assert {Path(r["session"]).name for r in runs} == {
-        f"mlp-RA-train{t}-line-seed{s}.mcap" for t in (0, 1) for s in (0, 1)
+        f"mlp-RA-train{t}-line-radios0-seed{s}.mcap" for t in (0, 1) for s in (0, 1)
     }
     assert report["controllers"]["mlp-RA"]["line"]["mean"]["runs"] == 4
     assert report["controllers"]["mlp-RA"]["line"]["label"] == "mlp-RA"

@@ -144,3 +144,20 @@ def test_adapters_implement_the_loop_ports():
     assert gt is not None and gt.chair.x == world.chair.x
     source.close()
     base.close()
+
+
+def test_a_hardware_seed_keeps_the_radios_and_changes_only_the_run() -> None:
+    """The same chair over runs: device constants from the hardware seed, noise from the run's seed."""
+    own = SimWorld(SimConfig(scenario="line", seed=5))
+    same = SimWorld(SimConfig(scenario="line", seed=5, hardware_seed=5))
+    other_run = SimWorld(SimConfig(scenario="line", seed=6, hardware_seed=5))
+    for a, b, c in zip(own.radios, same.radios, other_run.radios, strict=True):
+        assert (a.bias_m, a.noise_std_m, a.aoa_offset_rad) == (b.bias_m, b.noise_std_m, b.aoa_offset_rad)
+        assert (c.bias_m, c.noise_std_m, c.aoa_offset_rad) == (a.bias_m, a.noise_std_m, a.aoa_offset_rad)
+    plain = SimWorld(SimConfig(scenario="line", seed=6))
+    assert plain.radios[0].bias_m != other_run.radios[0].bias_m
+    # hardware_seed == seed is the very same world, reading for reading
+    for t in (0.5, 1.0, 3.0):
+        own.advance_to(t)
+        same.advance_to(t)
+        assert own.observe(t) == same.observe(t)

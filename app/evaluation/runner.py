@@ -48,6 +48,9 @@ class EvaluateConfig:
     """Run length; ``None``: the scenario's own (the paper's experiments end when the leader stops)."""
     sensor: str = "nominal"
     """A :meth:`UwbSensorConfig.profile` name: the radios' error model."""
+    hardware_seed: int | None = None
+    """The same radios (bias, noise level, angle offset) in every run, those of this seed; ``None``:
+    each seed draws its own radios (a policy then meets radios other than those it learned on)."""
     target_distance_m: float | None = None
     """Overrides the controller's own target distance."""
     label: str = ""
@@ -105,6 +108,7 @@ class EvaluationResult:
             "label": cfg.name,
             "scenario": cfg.scenario,
             "sensor": cfg.sensor,
+            "hardware_seed": cfg.hardware_seed,
             "target_distance_m": self.target_distance_m,
             "target_source": self.target_source,
             "seeds": [
@@ -176,7 +180,8 @@ def resolve_controller(config: EvaluateConfig) -> tuple[SimulateConfig, float, s
 
 def _stem(config: EvaluateConfig) -> str:
     sensor = "" if config.sensor == "nominal" else f"-{config.sensor}"
-    return f"{config.name}-{_slug(config.scenario)}{sensor}"
+    radios = "" if config.hardware_seed is None else f"-radios{config.hardware_seed}"
+    return f"{config.name}-{_slug(config.scenario)}{sensor}{radios}"
 
 
 def session_path(config: EvaluateConfig, seed: int) -> Path:
@@ -214,7 +219,11 @@ def evaluate(config: EvaluateConfig, on_run: Callable[[RunRecord], None] | None 
                 seed=seed,
                 session_name=f"evaluate {config.name} on {config.scenario} (seed {seed})",
                 sim=SimConfig(
-                    scenario=config.scenario, seed=seed, duration_s=config.duration_s, sensor=sensor
+                    scenario=config.scenario,
+                    seed=seed,
+                    duration_s=config.duration_s,
+                    sensor=sensor,
+                    hardware_seed=config.hardware_seed,
                 ),
             )
         )

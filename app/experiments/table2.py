@@ -5,8 +5,10 @@ synthetic demonstrator driving), trains the rows of Table II on it (LSTM on R, A
 RA), and lets each of them, the hand-tuned baseline and the demonstrator itself drive the paper's three
 experiments (``eight``, ``square``, ``line``) over several seeds, every run recorded. Every row is judged
 against the same target distance: the demonstrations' mean true following distance (what a policy
-learned to keep). Then the robustness rows: LSTM-RA, the baseline and the demonstrator again with
-harsher radios (:meth:`app.sim.uwb.UwbSensorConfig.profile`).
+learned to keep), and every run uses the radios the demonstrations were recorded with (their bias,
+noise level and angle offset), as the paper's chair did. Then the robustness rows: LSTM-RA, the baseline
+and the demonstrator again with harsher radios (:meth:`app.sim.uwb.UwbSensorConfig.profile`) and with
+other radios (each seed its own devices, ``other-radios``).
 
 Writes ``table2.md`` (the paper's columns with its figures beside ours, then comfort and robustness
 tables), ``table2.json`` (every run's metrics), boxplots of angular offset and linear speed per
@@ -47,7 +49,9 @@ PAPER: dict[Row, tuple[tuple[float, float, float] | None, ...]] = {
 }
 """The paper's Table II per experiment: (angle MAE °, mean distance m, distance MAE m); None: not run."""
 
-ROBUSTNESS_PROFILES: tuple[str, ...] = ("noisy", "nlos", "dropouts")
+OTHER_RADIOS = "other-radios"
+"""The robustness row whose radios (bias, noise level, angle offset) differ from the demonstrations'."""
+ROBUSTNESS_PROFILES: tuple[str, ...] = ("noisy", "nlos", "dropouts", OTHER_RADIOS)
 ROBUSTNESS_CONTROLLERS: tuple[str, ...] = ("lstm-RA", "baseline", "expert")
 
 
@@ -137,7 +141,11 @@ def run_table2(config: Table2Config, on_step: Callable[[str], None] | None = Non
     controllers["baseline"] = ["baseline"]
     controllers["expert"] = ["expert"]
 
-    def run(label: str, experiment: str, sensor: str) -> EvaluationResult:
+    def run(label: str, experiment: str, profile: str) -> EvaluationResult:
+        # The paper's policies drove the chair they learned on: every run here uses the radios of the
+        # demonstration (its seed's devices), except the robustness row that gives each seed its own.
+        sensor = "nominal" if profile == OTHER_RADIOS else profile
+        hardware = None if profile == OTHER_RADIOS else config.demo_seed
         results = [
             evaluate(
                 EvaluateConfig(
@@ -146,16 +154,17 @@ def run_table2(config: Table2Config, on_step: Callable[[str], None] | None = Non
                     out=config.out / "runs" / label,
                     seeds=config.seeds,
                     sensor=sensor,
+                    hardware_seed=hardware,
                     target_distance_m=target,
                     label=Path(controller).name if controller not in ("baseline", "expert") else label,
-                    figures=sensor == "nominal",
+                    figures=profile == "nominal",
                     overwrite=True,
                 )
             )
             for controller in controllers[label]
         ]
         if on_step is not None:
-            on_step(f"{label} on {experiment} ({sensor})")
+            on_step(f"{label} on {experiment} ({profile})")
         first = results[0]
         if len(results) == 1:
             return first
@@ -290,7 +299,7 @@ def format_table2(report: dict[str, Any]) -> str:
     if report["robustness"]:
         lines += [
             "",
-            "## Robustness: harsher radios "
+            "## Robustness: harsher radios, and other radios than the demonstrations' "
             "(angle MAE ° / distance MAE m / min distance m / safety-stop ticks)",
             "",
             "| Radios | Controller | " + " | ".join(experiments) + " |",

@@ -167,6 +167,15 @@ SENSOR_PROFILES = ("nominal", "noisy", "nlos", "dropouts", "harsh")
 """Names :meth:`UwbSensorConfig.profile` knows."""
 
 
+def _device_constants(config: UwbSensorConfig, draws: Draws) -> tuple[float, float, float]:
+    """One device's range bias, range noise std and angle offset, in that order of draws."""
+    lo, hi = config.bias_m
+    bias = lo + (hi - lo) * draws.uniform()
+    lo, hi = config.noise_std_m
+    noise = lo + (hi - lo) * draws.uniform()
+    return bias, noise, config.aoa_offset_std_rad * draws.normal()
+
+
 def _exponential(draws: Draws, rate_hz: float) -> float:
     """An exponential waiting time (s) at ``rate_hz``; infinite when the rate is zero."""
     if rate_hz <= 0.0:
@@ -216,17 +225,24 @@ class UwbRadio:
         "phase_s",
     )
 
-    def __init__(self, mount: RadioMount, config: UwbSensorConfig, rng: np.random.Generator) -> None:
+    def __init__(
+        self,
+        mount: RadioMount,
+        config: UwbSensorConfig,
+        rng: np.random.Generator,
+        device_rng: np.random.Generator | None = None,
+    ) -> None:
+        """``device_rng``, when given, draws the per-device constants (bias, noise level, angle offset)
+        instead of ``rng``: the same physical radio under different runs. ``rng`` still makes the same
+        draws either way, so the run's noise does not depend on where the constants came from."""
         self.mount = mount
         self.config = config
         draws = Draws(rng)
         self._draws = draws
         # Per-device constants, drawn first and always in this order.
-        lo, hi = config.bias_m
-        self.bias_m = lo + (hi - lo) * draws.uniform()
-        lo, hi = config.noise_std_m
-        self.noise_std_m = lo + (hi - lo) * draws.uniform()
-        self.aoa_offset_rad = config.aoa_offset_std_rad * draws.normal()
+        self.bias_m, self.noise_std_m, self.aoa_offset_rad = _device_constants(config, draws)
+        if device_rng is not None:
+            self.bias_m, self.noise_std_m, self.aoa_offset_rad = _device_constants(config, Draws(device_rng))
         self.period_s = 1.0 / config.rate_hz
         phase_u = draws.uniform()
         # In (0, period]: the first reading arrives after the start, never exactly at it.

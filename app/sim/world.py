@@ -42,6 +42,10 @@ class SimConfig:
     """Where radio 1 (``r1, a1``) and radio 2 (``r2, a2``) sit on the chair."""
     sensor: UwbSensorConfig = field(default_factory=UwbSensorConfig)
     chair: ChairConfig = field(default_factory=ChairConfig)
+    hardware_seed: int | None = None
+    """Draws the radios' per-device constants (bias, noise level, angle offset) from this seed instead of
+    ``seed``: the same chair and radios over runs of different seeds. ``None``: each seed its own radios.
+    ``hardware_seed == seed`` is the same world as ``None``."""
 
 
 class SimWorld:
@@ -57,10 +61,13 @@ class SimWorld:
             cfg.scenario, cfg.seed, cfg.duration_s, start_distance_m=cfg.leader_start_distance_m
         )
         self._chair = Chair(cfg.chair)
-        self._radios = (
-            UwbRadio(cfg.radios[0], cfg.sensor, stream_rng(cfg.seed, Stream.RADIO_1)),
-            UwbRadio(cfg.radios[1], cfg.sensor, stream_rng(cfg.seed, Stream.RADIO_2)),
-        )
+        hardware = cfg.hardware_seed
+
+        def radio(mount: RadioMount, stream: Stream) -> UwbRadio:
+            device = stream_rng(hardware, stream) if hardware is not None else None
+            return UwbRadio(mount, cfg.sensor, stream_rng(cfg.seed, stream), device)
+
+        self._radios = (radio(cfg.radios[0], Stream.RADIO_1), radio(cfg.radios[1], Stream.RADIO_2))
         self._t = 0.0
         self._obs_t = math.nan
         self._obs = Observation()
