@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import argparse
 import json
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -97,8 +99,22 @@ def add_parsers(sub: Any) -> None:
         "--train-seeds", type=seed_list, default=(0, 1, 2), metavar="0,1,2", help="one policy per seed"
     )
     t2.add_argument("--epochs", type=positive_int, default=None, help="cap on epochs (quick looks)")
-    t2.add_argument("--no-robustness", action="store_true", help="skip the harsher-radio rows")
+    t2.add_argument("--no-robustness", action="store_true", help="skip the harsher- and other-radio rows")
     add_json(t2)
+
+
+@contextmanager
+def _step_bar(total: int, unit: str) -> Iterator[Callable[[str], None]]:
+    """A progress bar on stderr (hidden when it is not a terminal); each call of the step advances it."""
+    from tqdm import tqdm
+
+    with tqdm(total=total, unit=unit, leave=False, disable=None) as bar:
+
+        def step(label: str) -> None:
+            bar.set_description(label)
+            bar.update(1)
+
+        yield step
 
 
 def cmd_table1(args: argparse.Namespace) -> int:
@@ -112,15 +128,7 @@ def cmd_table1(args: argparse.Namespace) -> int:
         demo_duration_s=args.demo_duration,
         epochs=args.epochs,
     )
-    runs = len(config.rows) * config.iterations
-    from tqdm import tqdm
-
-    with tqdm(total=runs, unit="run", leave=False) as bar:
-
-        def step(label: str) -> None:
-            bar.set_description(label)
-            bar.update(1)
-
+    with _step_bar(len(config.rows) * config.iterations, "run") as step:
         report = run_table1(config, on_run=step)
     emit(args, report, format_table1(report) + f"\nwrote {args.out / 'table1.md'} and table1.json")
     return EXIT_OK
@@ -176,18 +184,11 @@ def cmd_table2(args: argparse.Namespace) -> int:
         epochs=args.epochs,
         robustness=() if args.no_robustness else Table2Config.robustness,
     )
-    from tqdm import tqdm
-
     total = len(config.rows) * (len(config.train_seeds) + len(config.experiments)) + 2 * len(
         config.experiments
     )
     total += len(config.robustness) * len(config.experiments) * 3
-    with tqdm(total=total, unit="step", leave=False, disable=None) as bar:
-
-        def step(label: str) -> None:
-            bar.set_description(label)
-            bar.update(1)
-
+    with _step_bar(total, "step") as step:
         report = run_table2(config, on_step=step)
     emit(args, report, format_table2(report) + f"\nwrote {args.out / 'table2.md'}, table2.json and boxplots")
     return EXIT_OK
