@@ -83,6 +83,7 @@ def set_uwb(arrays: SessionArrays, rows: slice, radio: int, mount: tuple[float, 
     arrays.aoas[rows, radio] = math.atan2(dy, dx)
     arrays.range_valid[rows, radio] = True
     arrays.aoa_valid[rows, radio] = True
+    arrays.uwb_age[rows, radio] = 0.01
 
 
 # -- geometry and motion from ground truth ---------------------------------------------------------------
@@ -411,6 +412,7 @@ def test_uwb_with_one_radio_or_none() -> None:
     set_uwb(arrays, slice(10, 20), 0, MOUNT_1, 2.0, -0.5)  # radio 2 silent
     arrays.ranges[20:, 1] = 2.0  # radio 2 ranges without an angle; radio 1 silent
     arrays.range_valid[20:, 1] = True
+    arrays.uwb_age[20:, 1] = 0.01
     arrays.aoas[20:, 1] = 0.3  # not valid: ignored
     series = run_series(arrays)
 
@@ -544,3 +546,17 @@ def test_a_recorded_simulated_session_agrees_with_the_simulators_summary(tmp_pat
     assert metrics.speed_mean == pytest.approx(result.speed_mean_mps, abs=0.1)
     assert metrics.safety_stop_ticks == 0 and metrics.interventions == 0
     assert math.isfinite(metrics.accel_rms) and math.isfinite(metrics.jerk_rms)
+
+
+def test_uwb_readings_held_past_their_freshness_do_not_count() -> None:
+    """A radio that stopped reporting keeps its last (valid) reading, ageing: it says nothing about now."""
+    rows = 40
+    arrays = grid(rows)
+    set_uwb(arrays, slice(0, rows), 0, MOUNT_1, 2.0, 0.0)
+    set_uwb(arrays, slice(0, rows), 1, MOUNT_2, 2.0, 0.0)
+    arrays.uwb_age[20:, :] = np.linspace(0.2, 1.0, 20)[:, None]  # both radios silent from row 20
+    series = run_series(arrays)
+    assert np.isfinite(series.distance_m[:20]).all()
+    assert np.isnan(series.distance_m[20:]).all()
+    assert not series.out_of_view[:20].any()
+    assert series.out_of_view[20:].all()

@@ -11,8 +11,9 @@ session (:class:`~recorder.arrays.SessionArrays`) in two steps:
 
 **Where the geometry comes from.** With ground truth (a simulated session) the distance is from the
 chair's origin (the drive axle's centre) to the leader, and the angular offset is the bearing of the
-leader from the chair's heading. Without it (a real recording) both come from the radios alone: the
-distance is ``(r1 + r2) / 2`` and the bearing that of the point the two radios' (range, AoA) designate,
+leader from the chair's heading. Without it (a real recording) both come from the radios alone (readings
+at most 0.15 s old): the distance is ``(r1 + r2) / 2`` and the bearing that of the point the two
+radios' (range, AoA) designate,
 so they carry the radios' bias and noise. ``RunMetrics.geometry_source`` says which
 (``"ground_truth"`` / ``"uwb"``); a target distance must be measured the same way (a policy's
 checkpoint keeps both: ``mean_true_following_distance_m`` and ``mean_following_distance_m``).
@@ -53,6 +54,8 @@ SAFETY_STOP_FLAGS = TickFlag.ESTOP | TickFlag.WATCHDOG | TickFlag.UWB_STOP | Tic
 
 DEFAULT_MOUNTS: tuple[tuple[float, float, float], ...] = ((0.35, 0.25, 0.0), (0.35, -0.25, 0.0))
 """Radio mounts assumed when a session does not record them (the simulator's defaults)."""
+MAX_READING_AGE_S = 0.15
+"""Without ground truth, a radio's reading counts only while this fresh (the safety layer's default)."""
 DEFAULT_FOV_RAD = math.radians(65.0)
 """Half field of view assumed when a session does not record its sensor model."""
 _GAP_FACTOR = 1.5
@@ -141,7 +144,8 @@ def run_series(arrays: SessionArrays) -> RunSeries:
         out_of_view = _truth_out_of_view(arrays)
     else:
         distance, bearing = _uwb_geometry(arrays)
-        out_of_view = np.logical_not((arrays.aoa_valid & arrays.range_valid).any(axis=1))
+        fresh = _fresh(arrays)
+        out_of_view = np.logical_not((arrays.aoa_valid & fresh).any(axis=1))
     motion: MotionSource = "ground_truth" if geometry == "ground_truth" else "applied"
     if motion == "ground_truth":
         speed, yaw_rate = _truth_speeds(arrays, contiguous, period)
@@ -261,15 +265,23 @@ def _uwb_geometry(arrays: SessionArrays) -> tuple[F64, F64]:
     The bearing is that of the mean of the points each radio with a valid range and angle designates,
     as :func:`app.sim.geometry.estimate_leader` fuses them; NaN where neither radio has both.
     """
-    distance = _row_mean(np.where(arrays.range_valid, arrays.ranges, np.nan), axis=1)
+    fresh = _fresh(arrays)
+    distance = _row_mean(np.where(fresh, arrays.ranges, np.nan), axis=1)
     mounts = radio_mounts(arrays.metadata) or DEFAULT_MOUNTS
     xs, ys = [], []
     for k, (mx, my, yaw) in enumerate(mounts[:2]):
-        ok = arrays.range_valid[:, k] & arrays.aoa_valid[:, k]
+        ok = fresh[:, k] & arrays.aoa_valid[:, k]
         angle = yaw + arrays.aoas[:, k]
         xs.append(np.where(ok, mx + arrays.ranges[:, k] * np.cos(angle), np.nan))
         ys.append(np.where(ok, my + arrays.ranges[:, k] * np.sin(angle), np.nan))
     return distance, np.arctan2(_row_mean(np.stack(ys), axis=0), _row_mean(np.stack(xs), axis=0))
+
+
+def _fresh(arrays: SessionArrays) -> BoolArray:
+    """Per tick and radio: a valid range no older than :data:`MAX_READING_AGE_S` (a held, stale reading
+    says nothing about now)."""
+    with np.errstate(invalid="ignore"):
+        return arrays.range_valid & (arrays.uwb_age <= MAX_READING_AGE_S)
 
 
 def _row_mean(stack: F64, axis: int) -> F64:
