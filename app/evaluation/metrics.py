@@ -237,9 +237,9 @@ def aggregate(runs: Sequence[RunMetrics]) -> dict[str, Any]:
 
 
 def _truth_geometry(arrays: SessionArrays) -> tuple[F64, F64]:
-    dx = arrays.leader_pose[:, 0] - arrays.chair_pose[:, 0]
-    dy = arrays.leader_pose[:, 1] - arrays.chair_pose[:, 1]
-    return np.hypot(dx, dy), _wrap(np.arctan2(dy, dx) - arrays.chair_pose[:, 2])
+    """Distance and bearing (from the heading, positive to the left) of the leader in the chair frame."""
+    px, py = _leader_in_chair_frame(arrays)
+    return np.hypot(px, py), np.arctan2(py, px)
 
 
 def _leader_in_chair_frame(arrays: SessionArrays) -> tuple[F64, F64]:

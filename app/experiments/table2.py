@@ -134,7 +134,7 @@ def run_table2(config: Table2Config, on_step: Callable[[str], None] | None = Non
         config.out, config.demo_seed, config.demo_duration_s, config.perturb
     )
     checkpoints = train_rows(config, demo, on_step)
-    target = _demo_true_distance(demo)
+    target = demo_stats["distance_mean_m"]  # the demonstration's mean true distance, all ticks
     controllers: dict[str, list[str]] = {
         label: [str(p) for p in paths] for label, paths in checkpoints.items()
     }
@@ -224,14 +224,6 @@ def run_table2(config: Table2Config, on_step: Callable[[str], None] | None = Non
     (config.out / "table2.json").write_text(json.dumps(report, indent=2, default=str) + "\n")
     (config.out / "table2.md").write_text(format_table2(report))
     return report
-
-
-def _demo_true_distance(demo: Path) -> float:
-    """The demonstration's mean true chair-to-leader distance over all its ticks."""
-    from app.evaluation.metrics import run_metrics
-    from recorder.reader import read_session
-
-    return run_metrics(read_session(demo)).distance_mean_m
 
 
 def _cell(value: float | None, digits: int) -> str:
