@@ -33,6 +33,8 @@ from app.cli_common import (
 )
 from app.cli_experiments import add_parsers as add_experiment_parsers
 from app.cli_experiments import cmd_evaluate, cmd_table1, cmd_table2
+from app.cli_live import add_parsers as add_live_parsers
+from app.cli_live import cmd_live
 
 
 def _build_parser() -> argparse.ArgumentParser:
@@ -44,6 +46,7 @@ def _build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="store_true", help="print the version and exit")
     parser.add_argument("-v", "--verbose", action="store_true", help="log more on stderr")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    add_live_parsers(sub)
 
     sim = sub.add_parser(
         "simulate",
@@ -237,6 +240,8 @@ _COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
     "table1": cmd_table1,
     "evaluate": cmd_evaluate,
     "table2": cmd_table2,
+    "demo": cmd_live,
+    "run": cmd_live,
 }
 
 

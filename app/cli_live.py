@@ -1,0 +1,120 @@
+"""``followme demo`` and ``followme run``: serve the live UI and drive the chair from a browser."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+from pathlib import Path
+from typing import Any
+
+from app.cli_common import EXIT_OK, BadInputError, non_negative_int, positive_float
+
+
+def _port(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a port number, got {text!r}") from None
+    if not 0 <= value <= 65535:
+        raise argparse.ArgumentTypeError(f"port must be 0-65535, got {value}")
+    return value
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--host",
+        default="127.0.0.1",
+        help="address to serve on (default 127.0.0.1; "
+        "0.0.0.0 for a tablet on the same network: a token is then required)",
+    )
+    p.add_argument("--port", type=_port, default=8080, help="port (default 8080; 0: any free one)")
+    p.add_argument("--token", default=None, help="access token (generated when serving off localhost)")
+    p.add_argument(
+        "--sessions",
+        type=Path,
+        default=Path("sessions"),
+        metavar="DIR",
+        help="where recorded sessions go (default ./sessions)",
+    )
+    p.add_argument("--policy", type=Path, default=None, metavar="CKPT", help="load this policy at start")
+
+
+def add_parsers(sub: Any) -> None:
+    """Add ``demo`` and ``run`` to the ``followme`` subparsers."""
+    demo = sub.add_parser(
+        "demo",
+        help="the simulator's radios and chair, driven from your browser (start here)",
+        description="Serve the live UI over the simulator: a leader walks, you drive the chair from the "
+        "browser (keys, touch joystick or gamepad), record sessions, try policies. Ctrl-C stops.",
+    )
+    _common(demo)
+    demo.add_argument("--scenario", default="random", help="leader path (default random)")
+    demo.add_argument("--seed", type=non_negative_int, default=0)
+    run = sub.add_parser(
+        "run",
+        help="serve the live UI over real or simulated radios and base",
+        description="Serve the live UI with the given radios and base. --uwb sim --base none runs the "
+        "UI and recording with no chair attached.",
+    )
+    _common(run)
+    run.add_argument("--uwb", default="sim", help="sim (serial radios: see docs/hardware.md)")
+    run.add_argument("--base", default="sim", help="sim or none")
+    run.add_argument("--scenario", default="random", help="the simulated leader's path (with --uwb sim)")
+    run.add_argument("--seed", type=non_negative_int, default=0)
+    run.add_argument(
+        "--duration",
+        type=positive_float,
+        default=None,
+        metavar="SECONDS",
+        help="stop after this long (default: until Ctrl-C)",
+    )
+
+
+def cmd_live(args: argparse.Namespace) -> int:
+    from app.live import LiveConfig, LiveRuntime
+    from app.ui.server import LiveUI, UiConfig
+
+    try:
+        config = LiveConfig(
+            uwb=getattr(args, "uwb", "sim"),
+            base=getattr(args, "base", "sim"),
+            scenario=args.scenario,
+            seed=args.seed,
+            sessions=args.sessions,
+            policy=args.policy,
+        )
+    except ValueError as exc:
+        raise BadInputError(str(exc)) from None
+    try:
+        runtime = LiveRuntime(config)
+    except ValueError as exc:  # a bad scenario
+        raise BadInputError(str(exc)) from None
+    ui = LiveUI(runtime, UiConfig(host=args.host, port=args.port, token=args.token))
+    try:
+        ui.start()
+    except OSError as exc:
+        runtime.close()
+        raise BadInputError(f"cannot serve on {args.host}:{args.port}: {exc.strerror or exc}") from None
+    runtime.start()
+    print(f"followme UI: {ui.url}", flush=True)
+    print(f"teleop page (phone): {ui.gateway.url('/teleop.html')}", flush=True)
+    if ui.token:
+        print("anyone with this address can drive: share it only with the operators", file=sys.stderr)
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    try:
+        stop.wait(getattr(args, "duration", None))
+    except KeyboardInterrupt:
+        pass
+    finally:
+        session = runtime.recording.stop()
+        if session is not None:
+            print(f"saved {session.path}", file=sys.stderr)
+        ui.close()
+        runtime.close()
+    return EXIT_OK
+
+
+__all__ = ["add_parsers", "cmd_live"]

@@ -1,0 +1,202 @@
+"""A live chair: the real-time loop on its own thread, with the browser as the operator.
+
+:class:`LiveRuntime` is what ``followme demo`` and ``followme run`` start before the UI: it builds
+the ports from a :class:`LiveConfig` (the simulator's radios and chair, or no base at all), puts the
+browser operator (:class:`~app.teleop.TeleopHub`) in the human's seat, runs
+:class:`~app.loop.ControlLoop` on a :class:`~app.clock.RealTimeClock` in a thread, and offers the
+handful of actions the UI needs (mode, e-stop, policy, recording). The UI imports this module; this
+module never imports the UI's panels.
+
+Python's default GIL switch interval is 5 ms: a loop thread waking from its sleep while another
+thread computes would wait that long for the interpreter, several times the lateness budget of a
+50 Hz tick. The runtime lowers it to 0.5 ms while it runs (and restores it), so the loop thread gets
+the interpreter back within a fraction of a millisecond; measured in ``bench/bench_live.py``.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import sys
+import threading
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from app.clock import Clock, RealTimeClock
+from app.controllers.base import Controller
+from app.controllers.baseline import BaselineConfig, BaselineController
+from app.loop import ControlLoop, TickSink
+from app.ports import Base, GroundTruthSource, UwbSource
+from app.recording import RecordingControl
+from app.safety import SafetyConfig, SafetyLayer
+from app.sim.geometry import DEFAULT_MOUNTS, RadioMount
+from app.sim.world import SimBase, SimConfig, SimUwbSource, SimWorld
+from app.teleop import TeleopHub
+from recorder.model import Command, Mode
+
+log = logging.getLogger(__name__)
+
+SWITCH_INTERVAL_S = 0.0005
+"""The GIL switch interval while a live loop runs (Python's default: 0.005 s)."""
+
+
+class NullBase:
+    """A :class:`~app.ports.Base` that moves nothing: the UI and recording without a chair."""
+
+    def __init__(self) -> None:
+        self.last = Command()
+
+    def apply(self, command: Command, now_s: float) -> None:
+        self.last = command
+
+    def close(self) -> None:
+        return None
+
+
+@dataclass(frozen=True)
+class LiveConfig:
+    """What ``followme demo`` / ``followme run`` drive: radios, base, and where sessions go."""
+
+    uwb: str = "sim"
+    """``sim``: the simulator's radios (serial radios: issue 8's drivers)."""
+    base: str = "sim"
+    """``sim`` (the simulated chair; needs ``uwb=sim``) or ``none`` (commands go nowhere)."""
+    scenario: str = "random"
+    seed: int = 0
+    duration_s: float = 3600.0
+    """How long the simulated leader walks (then stands still)."""
+    sessions: Path = Path("sessions")
+    policy: Path | None = None
+    """A checkpoint to load at start (it only drives when the operator picks a policy mode)."""
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
+    baseline: BaselineConfig = field(default_factory=BaselineConfig)
+
+    def __post_init__(self) -> None:
+        if self.uwb != "sim":
+            raise ValueError(
+                f"--uwb {self.uwb!r}: only the simulator's radios ('sim') are available in this build; "
+                "serial radio drivers (nlink, qorvo, dwm1001) are not part of it yet"
+            )
+        if self.base not in ("sim", "none"):
+            raise ValueError(
+                f"--base {self.base!r}: expected 'sim' or 'none' "
+                "(serial base drivers are not part of this build)"
+            )
+        if not self.duration_s > 0:
+            raise ValueError(f"duration must be > 0 s, got {self.duration_s}")
+
+
+class LiveRuntime:
+    """The loop thread and its ports. ``start()``, then act through the methods; ``close()`` at the end."""
+
+    def __init__(self, config: LiveConfig, clock: Clock | None = None) -> None:
+        self.config = config
+        self.world: SimWorld | None = None
+        self.mounts: tuple[RadioMount, RadioMount] = DEFAULT_MOUNTS
+        uwb: UwbSource
+        base: Base
+        truth: GroundTruthSource | None = None
+        self.sim_config = SimConfig(scenario=config.scenario, seed=config.seed, duration_s=config.duration_s)
+        self.world = SimWorld(self.sim_config)
+        self.mounts = self.sim_config.radios
+        uwb = SimUwbSource(self.world)
+        truth = self.world
+        base = SimBase(self.world) if config.base == "sim" else NullBase()
+        self.hub = TeleopHub(
+            v_limit=config.safety.v_max, omega_limit=config.safety.omega_max, on_estop=self.estop
+        )
+        self.policy_name = ""
+        policy = self._load(config.policy) if config.policy is not None else None
+        self.loop = ControlLoop(
+            clock=clock or RealTimeClock(),
+            uwb=uwb,
+            base=base,
+            human=self.hub,
+            policy=policy,
+            baseline=BaselineController(config.baseline),
+            ground_truth=truth,
+            safety=SafetyLayer(config.safety),
+            mode=Mode.MANUAL,
+        )
+        self.recording = RecordingControl(self.loop, config.sessions, self.session_metadata)
+        self._thread: threading.Thread | None = None
+        self._previous_switch = sys.getswitchinterval()
+        self.error: BaseException | None = None
+
+    # -- lifecycle ------------------------------------------------------------------------------------
+
+    def start(self) -> None:
+        if self._thread is not None:
+            return
+        sys.setswitchinterval(SWITCH_INTERVAL_S)
+        self._thread = threading.Thread(target=self._run, name="followme-loop", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        try:
+            self.loop.run()
+        except BaseException as exc:  # the loop's own failure: recorded, the base was told to stop
+            log.exception("control loop stopped")
+            self.error = exc
+
+    @property
+    def running(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
+    def close(self) -> None:
+        """Stop recording (the session is kept), stop the loop (the base stops), restore the GIL."""
+        self.recording.stop()
+        self.loop.stop()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+        sys.setswitchinterval(self._previous_switch)
+
+    # -- actions for the UI -------------------------------------------------------------------------
+
+    def add_sink(self, sink: TickSink) -> None:
+        self.loop.add_sink(sink)
+
+    def estop(self, reason: str = "operator") -> None:
+        self.loop.estop(reason)
+
+    def reset_estop(self) -> None:
+        self.loop.reset_estop()
+
+    def request_mode(self, mode: Mode) -> None:
+        """Raises ``ValueError`` when the mode needs a policy and none is loaded."""
+        self.loop.request_mode(mode)
+
+    def load_policy(self, path: Path) -> None:
+        """Load a checkpoint as the policy (``trainer.errors.CheckpointError`` names what is wrong)."""
+        self.loop.set_policy(self._load(path))
+
+    def _load(self, path: Path) -> Controller:
+        from trainer.policy import PolicyController
+
+        policy = PolicyController.load(path)
+        self.policy_name = str(path)
+        return policy
+
+    @property
+    def has_policy(self) -> bool:
+        return self.loop.policy is not None
+
+    def session_metadata(self) -> dict[str, str]:
+        """The metadata of a session recorded now (its name and notes are added by the recorder)."""
+        cfg = self.config
+        return {
+            "source": "simulator" if cfg.uwb == "sim" else "radios",
+            "scenario": cfg.scenario if cfg.uwb == "sim" else "",
+            "seed": str(cfg.seed),
+            "controller": "browser",
+            "mode": self.loop.mode.name.lower(),
+            "realtime": "true",
+            "radio_mounts": json.dumps([asdict(m) for m in self.mounts]),
+            "sensor_model": json.dumps(asdict(self.sim_config.sensor)),
+            "safety": json.dumps(asdict(cfg.safety)),
+            "baseline_gains": json.dumps(asdict(cfg.baseline)),
+            **({"policy": self.policy_name} if self.policy_name else {}),
+        }
+
+
+__all__ = ["SWITCH_INTERVAL_S", "LiveConfig", "LiveRuntime", "NullBase"]

@@ -1,0 +1,123 @@
+"""Start and stop recording a live loop: one :class:`~recorder.writer.SessionWriter` at a time.
+
+The UI's record button calls :meth:`RecordingControl.start` and :meth:`RecordingControl.stop` from
+its own thread. The writer joins the loop as a sink (applied on the loop's next tick, so a session
+starts and ends on whole ticks) and is closed off the loop thread; closing drains its queue, so
+nothing recorded is lost. Operator notes go into the session as a ``followme.notes`` record (the
+latest wins), so they can be edited while recording.
+"""
+
+from __future__ import annotations
+
+import re
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+from app.loop import ControlLoop
+from recorder.writer import SessionWriter, WriterStats
+
+
+@dataclass(frozen=True)
+class RecordedSession:
+    """A session recorded in this run."""
+
+    path: Path
+    name: str
+    started: float
+    """``time.time()`` at the start."""
+    duration_s: float
+    ticks: int
+    error: str = ""
+    """Why the writer failed, if it did (what it wrote before is kept and recoverable)."""
+
+
+def session_filename(name: str, started: float) -> str:
+    """``<name>-YYYYmmdd-HHMMSS.mcap`` with the name reduced to safe characters."""
+    slug = re.sub(r"[^A-Za-z0-9_.-]+", "-", name.strip()).strip("-.") or "session"
+    return f"{slug[:60]}-{time.strftime('%Y%m%d-%H%M%S', time.localtime(started))}.mcap"
+
+
+class RecordingControl:
+    """Owns the live loop's current session writer. Thread-safe."""
+
+    def __init__(self, loop: ControlLoop, folder: Path, metadata: Callable[[], dict[str, str]]) -> None:
+        self._loop = loop
+        self.folder = folder
+        self._metadata = metadata
+        self._lock = threading.Lock()
+        self._writer: SessionWriter | None = None
+        self._name = ""
+        self._started = 0.0
+        self.sessions: list[RecordedSession] = []
+
+    @property
+    def recording(self) -> bool:
+        return self._writer is not None
+
+    @property
+    def current_path(self) -> Path | None:
+        writer = self._writer
+        return Path(writer.path) if writer is not None else None
+
+    @property
+    def elapsed_s(self) -> float:
+        return time.time() - self._started if self._writer is not None else 0.0
+
+    @property
+    def ticks(self) -> int:
+        writer = self._writer
+        return writer.ticks_queued if writer is not None else 0
+
+    def start(self, name: str = "", notes: str = "") -> Path:
+        """Begin a new session (``RuntimeError`` if one is being recorded; ``OSError`` for a bad folder)."""
+        with self._lock:
+            if self._writer is not None:
+                raise RuntimeError(f"already recording {self._writer.path}")
+            self.folder.mkdir(parents=True, exist_ok=True)
+            started = time.time()
+            path = self.folder / session_filename(name, started)
+            n = 1
+            while path.exists():
+                n += 1
+                path = path.with_name(f"{path.stem}-{n}.mcap")
+            metadata = {**self._metadata(), "session_name": name or path.stem, "operator_notes": notes}
+            writer = SessionWriter(path, metadata)
+            self._loop.add_sink(writer)
+            self._writer, self._name, self._started = writer, name or path.stem, started
+            return path
+
+    def set_notes(self, text: str) -> None:
+        writer = self._writer
+        if writer is not None:
+            writer.set_notes(text)
+
+    def stop(self) -> RecordedSession | None:
+        """End the session (``None`` if none was recording). The file is closed and indexed on return."""
+        with self._lock:
+            writer = self._writer
+            if writer is None:
+                return None
+            self._writer = None
+            self._loop.remove_sink(writer, wait=True)
+            error = ""
+            stats: WriterStats | None = None
+            try:
+                stats = writer.close()
+            except Exception as exc:  # the writer failed; what it wrote stays on disk for `recover`
+                error = str(exc)
+            session = RecordedSession(
+                path=Path(writer.path),
+                name=self._name,
+                started=self._started,
+                duration_s=stats.duration_s if stats is not None else time.time() - self._started,
+                ticks=stats.ticks if stats is not None else writer.ticks_queued,
+                error=error,
+            )
+            self.sessions.append(session)
+            return session
+
+
+__all__ = ["RecordedSession", "RecordingControl", "session_filename"]

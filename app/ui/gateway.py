@@ -1,0 +1,340 @@
+"""The one address a browser opens: access control, the teleop page and socket, and the viser UI.
+
+viser serves its page and socket on one port and has no hook to refuse a client, so the viser server
+listens on an internal port on 127.0.0.1 and :class:`Gateway` stands in front of it on the public
+address. Every request passes the same checks before anything is served:
+
+- **Token.** When one is set (always, off the loopback interface), a request must carry it, as
+  ``?token=`` on the first page (the URL followme prints) or as the ``followme_token`` cookie that the
+  gateway then sets (``HttpOnly``, ``SameSite=Strict``), which the page's own requests and sockets
+  carry. Without it: 403, for the page, the assets and both sockets alike.
+- **Origin.** A browser's WebSocket must come from a page of this same host and port (the ``Origin``
+  header's host equals ``Host``), so another site open in the same browser cannot drive the chair.
+
+Then it routes: ``/teleop.html`` and its script and style from ``web_assets/``; the socket at
+``/teleop/ws`` to the :class:`~app.teleop.TeleopHub` (JSON messages, see ``docs/ui.md``); everything
+else is relayed to viser, page and socket, unchanged.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import hmac
+import http
+import json
+import logging
+import threading
+from collections.abc import Callable
+from http.cookies import SimpleCookie
+from pathlib import Path
+from typing import Any
+from urllib.parse import parse_qs, urlsplit
+
+import websockets
+from websockets.asyncio.client import connect as ws_connect
+from websockets.asyncio.server import ServerConnection, serve
+from websockets.datastructures import Headers
+from websockets.http11 import Request, Response
+
+from app.teleop import TeleopHub
+
+log = logging.getLogger(__name__)
+
+TOKEN_COOKIE = "followme_token"
+TELEOP_SOCKET = "/teleop/ws"
+STATE_PERIOD_S = 0.05
+"""How often a teleop page is told what the chair applied (20 Hz)."""
+_ASSETS = {
+    "/teleop.html": ("teleop.html", "text/html; charset=utf-8"),
+    "/teleop": ("teleop.html", "text/html; charset=utf-8"),
+    "/teleop.js": ("teleop.js", "application/javascript"),
+    "/teleop.css": ("teleop.css", "text/css; charset=utf-8"),
+}
+_MAX_MESSAGE = 50 * 1024 * 1024
+
+
+def assets_folder() -> Path:
+    """``web_assets/``, installed beside the packages."""
+    import web_assets
+
+    return Path(web_assets.__file__).resolve().parent
+
+
+def _forbidden(reason: str) -> Response:
+    body = (
+        "<!doctype html><meta charset=utf-8><title>followme: not allowed</title>"
+        f"<body style='font-family:sans-serif;padding:2em'><h1>Not allowed</h1><p>{reason}</p></body>"
+    ).encode()
+    headers = Headers([("Content-Type", "text/html; charset=utf-8"), ("Content-Length", str(len(body)))])
+    return Response(http.HTTPStatus.FORBIDDEN.value, "Forbidden", headers, body)
+
+
+class Gateway:
+    """The public HTTP + WebSocket server, on its own thread with its own asyncio loop."""
+
+    def __init__(
+        self,
+        *,
+        hub: TeleopHub,
+        viser_port: int,
+        state: Callable[[], dict[str, Any]],
+        host: str = "127.0.0.1",
+        port: int = 8080,
+        token: str | None = None,
+        assets: Path | None = None,
+    ) -> None:
+        self.hub = hub
+        self.viser_port = viser_port
+        self._state = state
+        self.host = host
+        self.requested_port = port
+        self.port = port
+        self.token = token
+        self._assets = assets or assets_folder()
+        self._cache: dict[str, bytes] = {}
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._stop: asyncio.Event | None = None
+        self._thread: threading.Thread | None = None
+        self._ready = threading.Event()
+        self._error: BaseException | None = None
+
+    # -- lifecycle ------------------------------------------------------------------------------------
+
+    def start(self, timeout_s: float = 5.0) -> None:
+        """Bind and serve; raises ``OSError`` if the address is taken."""
+        self._thread = threading.Thread(target=self._serve_forever, name="followme-gateway", daemon=True)
+        self._thread.start()
+        if not self._ready.wait(timeout_s):
+            raise RuntimeError("the UI server did not start")
+        if self._error is not None:
+            raise self._error
+
+    def stop(self) -> None:
+        if self._loop is not None and self._stop is not None:
+            self._loop.call_soon_threadsafe(self._stop.set)
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+
+    def url(self, path: str = "/", shown_host: str | None = None) -> str:
+        host = shown_host or ("127.0.0.1" if self.host in ("", "0.0.0.0", "::") else self.host)
+        query = f"?token={self.token}" if self.token else ""
+        return f"http://{host}:{self.port}{path}{query}"
+
+    def _serve_forever(self) -> None:
+        loop = asyncio.new_event_loop()
+        self._loop = loop
+        try:
+            loop.run_until_complete(self._main())
+        except BaseException as exc:
+            self._error = exc
+            self._ready.set()
+        finally:
+            loop.close()
+
+    async def _main(self) -> None:
+        self._stop = asyncio.Event()
+        async with serve(
+            self._handle,
+            self.host,
+            self.requested_port,
+            process_request=self._process_request,
+            select_subprotocol=lambda _conn, offered: next(
+                (p for p in offered if p.startswith("viser-v")), None
+            ),
+            max_size=_MAX_MESSAGE,
+            compression=None,
+        ) as server:
+            sockets = server.sockets
+            if sockets:
+                self.port = int(sockets[0].getsockname()[1])
+            self._ready.set()
+            await self._stop.wait()
+
+    # -- the checks and the routes -----------------------------------------------------------------------
+
+    def _authorized(self, request: Request) -> tuple[bool, bool]:
+        """(allowed, came with the token in the query: set the cookie)."""
+        if not self.token:
+            return True, False
+        query = parse_qs(urlsplit(request.path).query).get("token", [""])[0]
+        if query and hmac.compare_digest(query, self.token):
+            return True, True
+        cookie = SimpleCookie(request.headers.get("Cookie", ""))
+        value = cookie[TOKEN_COOKIE].value if TOKEN_COOKIE in cookie else ""
+        return bool(value) and hmac.compare_digest(value, self.token), False
+
+    async def _process_request(self, connection: ServerConnection, request: Request) -> Response | None:
+        allowed, set_cookie = self._authorized(request)
+        if not allowed:
+            return _forbidden("This followme UI needs its access token: open the address followme printed.")
+        path = urlsplit(request.path).path
+        if request.headers.get("Upgrade", "").lower() == "websocket":
+            origin = request.headers.get("Origin")
+            if origin is not None and urlsplit(origin).netloc != request.headers.get("Host", ""):
+                return _forbidden("WebSocket from another site refused.")
+            return None
+        if path in _ASSETS:
+            response = self._asset(path)
+        else:
+            response = await self._relay_http(request)
+        if set_cookie and self.token:
+            response.headers["Set-Cookie"] = f"{TOKEN_COOKIE}={self.token}; Path=/; HttpOnly; SameSite=Strict"
+        return response
+
+    def _asset(self, path: str) -> Response:
+        name, mime = _ASSETS[path]
+        if name not in self._cache:
+            self._cache[name] = (self._assets / name).read_bytes()
+        body = self._cache[name]
+        headers = Headers(
+            [("Content-Type", mime), ("Content-Length", str(len(body))), ("Cache-Control", "no-cache")]
+        )
+        return Response(200, "OK", headers, body)
+
+    async def _relay_http(self, request: Request) -> Response:
+        """GET the same path from viser's internal server and hand its answer back."""
+        reader, writer = await asyncio.open_connection("127.0.0.1", self.viser_port)
+        try:
+            path = urlsplit(request.path)
+            target = path.path + (f"?{path.query}" if path.query else "")
+            accept = request.headers.get("Accept-Encoding", "")
+            writer.write(
+                f"GET {target} HTTP/1.1\r\nHost: 127.0.0.1:{self.viser_port}\r\n"
+                f"Accept-Encoding: {accept}\r\nConnection: close\r\n\r\n".encode()
+            )
+            await writer.drain()
+            raw = await reader.read()
+        finally:
+            writer.close()
+            with contextlib.suppress(OSError):
+                await writer.wait_closed()
+        head, _, body = raw.partition(b"\r\n\r\n")
+        lines = head.decode("latin-1").split("\r\n")
+        status = int(lines[0].split()[1]) if lines and len(lines[0].split()) > 1 else 502
+        headers = Headers()
+        for line in lines[1:]:
+            key, _, value = line.partition(":")
+            if key.lower() in ("content-type", "content-encoding"):
+                headers[key] = value.strip()
+        headers["Content-Length"] = str(len(body))
+        return Response(status, http.HTTPStatus(status).phrase, headers, body)
+
+    async def _handle(self, connection: ServerConnection) -> None:
+        path = urlsplit(connection.request.path if connection.request else "/").path
+        if path == TELEOP_SOCKET:
+            await self._teleop(connection)
+        else:
+            await self._relay_socket(connection)
+
+    async def _relay_socket(self, client: ServerConnection) -> None:
+        """Pass viser's socket through, both ways, until either side closes."""
+        protocols = [client.subprotocol] if client.subprotocol else []
+        try:
+            async with ws_connect(
+                f"ws://127.0.0.1:{self.viser_port}",
+                subprotocols=protocols,
+                max_size=_MAX_MESSAGE,
+                compression=None,
+                open_timeout=5,
+            ) as upstream:
+
+                async def pump(source: Any, sink: Any) -> None:
+                    async for message in source:
+                        await sink.send(message)
+
+                tasks = [
+                    asyncio.create_task(pump(client, upstream)),
+                    asyncio.create_task(pump(upstream, client)),
+                ]
+                _, pending = await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
+                for task in pending:
+                    task.cancel()
+                await asyncio.gather(*tasks, return_exceptions=True)
+        except (OSError, websockets.exceptions.WebSocketException) as exc:
+            log.info("viser relay closed: %s", exc)
+
+    # -- the teleop socket --------------------------------------------------------------------------------
+
+    async def _teleop(self, connection: ServerConnection) -> None:
+        request = connection.request
+        query = parse_qs(urlsplit(request.path).query) if request else {}
+        name = query.get("name", ["browser"])[0]
+        address = str(connection.remote_address[0]) if connection.remote_address else ""
+        client = self.hub.connect(name, address)
+        hub = self.hub
+        await connection.send(
+            json.dumps(
+                {
+                    "type": "welcome",
+                    "id": client.client_id,
+                    "name": client.name,
+                    "limits": {"v": hub.v_limit, "omega": hub.omega_limit},
+                }
+            )
+        )
+        pusher = asyncio.create_task(self._push_state(connection, client.client_id))
+        try:
+            async for message in connection:
+                reply = self._on_teleop_message(client.client_id, message)
+                if reply is not None:
+                    await connection.send(json.dumps(reply))
+        except websockets.exceptions.ConnectionClosed:
+            pass
+        finally:
+            hub.disconnect(client.client_id)
+            pusher.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await pusher
+
+    def _on_teleop_message(self, client_id: int, message: str | bytes) -> dict[str, Any] | None:
+        try:
+            data = json.loads(message)
+            kind = data["type"]
+        except (ValueError, KeyError, TypeError):
+            return {"type": "error", "message": "expected a JSON object with a 'type'"}
+        hub = self.hub
+        if kind == "cmd":
+            try:
+                seq = int(data["seq"])
+                v = float(data.get("v", 0.0))
+                omega = float(data.get("omega", 0.0))
+                deadman = bool(data.get("deadman", False))
+            except (KeyError, TypeError, ValueError):
+                return {"type": "error", "message": "cmd needs seq, v, omega, deadman"}
+            result = hub.command(client_id, seq, v, omega, deadman)
+            return {
+                "type": "ack",
+                "seq": seq,
+                "t": data.get("t"),
+                "accepted": result.accepted,
+                "reason": result.reason,
+            }
+        if kind == "take_control":
+            hub.take_control(client_id)
+        elif kind == "release_control":
+            hub.release_control(client_id)
+        elif kind == "estop":
+            hub.estop(client_id)
+        elif kind == "ping":
+            return {"type": "pong", "t": data.get("t")}
+        else:
+            return {"type": "error", "message": f"unknown message type {kind!r}"}
+        return None
+
+    async def _push_state(self, connection: ServerConnection, client_id: int) -> None:
+        with contextlib.suppress(websockets.exceptions.ConnectionClosed):
+            while True:
+                driver = self.hub.driver
+                state = {
+                    "type": "state",
+                    **self._state(),
+                    "driver": driver.name if driver else None,
+                    "you_drive": driver is not None and driver.client_id == client_id,
+                    "clients": len(self.hub.clients),
+                }
+                await connection.send(json.dumps(state))
+                await asyncio.sleep(STATE_PERIOD_S)
+
+
+__all__ = ["TELEOP_SOCKET", "TOKEN_COOKIE", "Gateway", "assets_folder"]

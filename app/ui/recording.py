@@ -1,0 +1,60 @@
+"""Recording panel: session name, operator notes, start / stop, and this run's sessions."""
+
+from __future__ import annotations
+
+import time
+
+import viser
+
+from app.recording import RecordingControl
+
+
+class RecordingPanel:
+    def __init__(self, server: viser.ViserServer, recording: RecordingControl) -> None:
+        self.recording = recording
+        gui = server.gui
+        with gui.add_folder("Recording"):
+            self.name = gui.add_text("Session name", initial_value="")
+            self.notes = gui.add_text("Notes", initial_value="", multiline=True)
+            self.button = gui.add_button("Start recording", color="green", icon=viser.Icon.PLAYER_RECORD)
+            self.message = gui.add_markdown("")
+            self.listing = gui.add_markdown("_No sessions recorded in this run yet._")
+        self.button.on_click(lambda _: self._toggle())
+        self.notes.on_update(lambda _: self.recording.set_notes(self.notes.value))
+
+    def _toggle(self) -> None:
+        try:
+            if self.recording.recording:
+                session = self.recording.stop()
+                self.message.content = (
+                    f"Saved `{session.path.name}`"
+                    + (f" — **writer failed:** {session.error}" if session.error else "")
+                    if session is not None
+                    else ""
+                )
+            else:
+                path = self.recording.start(self.name.value, self.notes.value)
+                self.message.content = f"Recording to `{path}`"
+        except (OSError, RuntimeError) as exc:
+            self.message.content = f"**Could not record:** {exc}"
+        self._refresh()
+
+    def _refresh(self) -> None:
+        recording = self.recording.recording
+        self.button.label = "Stop recording" if recording else "Start recording"
+        self.button.color = "red" if recording else "green"
+        sessions = self.recording.sessions
+        if sessions:
+            lines = ["| session | started | duration |", "|---|---|---|"]
+            for s in reversed(sessions):
+                started = time.strftime("%H:%M:%S", time.localtime(s.started))
+                lines.append(f"| {s.path.name} | {started} | {s.duration_s:.1f} s |")
+            self.listing.content = "\n".join(lines)
+
+    def update(self) -> None:
+        want = "Stop recording" if self.recording.recording else "Start recording"
+        if self.button.label != want:
+            self._refresh()
+
+
+__all__ = ["RecordingPanel"]

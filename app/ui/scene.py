@@ -1,0 +1,189 @@
+"""The 3D scene: chair, radios, what each radio measures, the leader, trails and a ground grid.
+
+World frame as in ``app.sim.geometry`` (x forward at the start, y left, z up). The chair's node carries
+its pose; each radio's node sits at its mount, so its range circle (a unit circle scaled by the range)
+and its angle-of-arrival ray are drawn in the radio's own frame exactly as the radio reports them. A
+reading is green when valid and fresh, amber when valid but older than the safety layer's limit and
+red when invalid. With "follow chair" the world is shifted so the chair stays at the origin, which
+keeps the camera on it whatever the user does with the view.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import viser
+
+from app.sim.geometry import RadioMount, chair_to_world, estimate_leader
+from app.ui.state import LiveState
+from recorder.model import Tick, UwbReading
+
+GREEN = (46, 160, 67)
+AMBER = (230, 140, 20)
+RED = (210, 40, 40)
+_CIRCLE_SEGMENTS = 72
+
+
+def _yaw_quaternion(yaw: float) -> tuple[float, float, float, float]:
+    return (math.cos(yaw / 2.0), 0.0, 0.0, math.sin(yaw / 2.0))
+
+
+def _unit_circle() -> np.ndarray:
+    angles = np.linspace(0.0, 2.0 * math.pi, _CIRCLE_SEGMENTS + 1)
+    points = np.stack([np.cos(angles), np.sin(angles), np.zeros_like(angles)], axis=1)
+    return np.stack([points[:-1], points[1:]], axis=1).astype(np.float32)
+
+
+def _polyline(points: list[tuple[float, float]], z: float = 0.02) -> np.ndarray:
+    if len(points) < 2:
+        points = [(0.0, 0.0), (0.0, 0.0)]
+    arr = np.asarray(points, dtype=np.float32)
+    xyz = np.concatenate([arr, np.full((len(arr), 1), z, dtype=np.float32)], axis=1)
+    return np.stack([xyz[:-1], xyz[1:]], axis=1)
+
+
+def _colour_array(colour: tuple[int, int, int], segments: int) -> np.ndarray:
+    return np.broadcast_to(np.asarray(colour, dtype=np.uint8), (segments, 2, 3)).copy()
+
+
+def reading_colour(reading: UwbReading, max_age_s: float) -> tuple[int, int, int]:
+    if not reading.range_valid:
+        return RED
+    return GREEN if reading.age_s <= max_age_s else AMBER
+
+
+class ScenePanel:
+    """Scene nodes and their per-frame update (called from the UI thread at 20-30 Hz)."""
+
+    def __init__(
+        self,
+        server: viser.ViserServer,
+        state: LiveState,
+        mounts: tuple[RadioMount, RadioMount],
+        *,
+        fresh_s: float = 0.15,
+    ) -> None:
+        self.state = state
+        self.mounts = mounts
+        self.fresh_s = fresh_s
+        scene = server.scene
+        scene.set_up_direction("+z")
+        server.initial_camera.position = (-5.0, -3.0, 5.5)
+        server.initial_camera.look_at = (1.5, 0.0, 0.0)
+        self.follow = server.gui.add_checkbox("Follow chair", initial_value=True)
+        self._world = scene.add_frame("/world", show_axes=False)
+        scene.add_grid("/world/grid", width=60.0, height=60.0, cell_size=0.5, section_size=5.0)
+        self._chair = scene.add_frame("/chair", show_axes=False)
+        scene.add_box(
+            "/chair/body", color=(90, 110, 160), dimensions=(0.9, 0.6, 0.5), position=(0.0, 0.0, 0.25)
+        )
+        scene.add_arrows(
+            "/chair/heading",
+            points=np.array([[[0.3, 0.0, 0.55], [0.9, 0.0, 0.55]]], dtype=np.float32),
+            colors=(30, 30, 30),
+            shaft_radius=0.03,
+            head_radius=0.07,
+            head_length=0.12,
+        )
+        circle = _unit_circle()
+        self._radios: list[tuple[viser.LineSegmentsHandle, viser.LineSegmentsHandle, viser.BoxHandle]] = []
+        for k, mount in enumerate(mounts, start=1):
+            name = f"/chair/radio{k}"
+            scene.add_frame(
+                name, show_axes=False, position=(mount.x, mount.y, 0.5), wxyz=_yaw_quaternion(mount.yaw)
+            )
+            box = scene.add_box(f"{name}/device", color=GREEN, dimensions=(0.08, 0.08, 0.04))
+            ring = scene.add_line_segments(
+                f"{name}/range", points=circle, colors=GREEN, thickness=2.0, thickness_units="screen"
+            )
+            ray = scene.add_line_segments(
+                f"{name}/aoa",
+                points=np.zeros((1, 2, 3), dtype=np.float32),
+                colors=GREEN,
+                thickness=3.0,
+                thickness_units="screen",
+            )
+            self._radios.append((ring, ray, box))
+        self._estimate = scene.add_icosphere("/world/estimate", radius=0.12, color=(240, 120, 20))
+        self._leader = scene.add_icosphere("/world/leader", radius=0.15, color=(40, 40, 40), visible=False)
+        self._trail_chair = scene.add_line_segments(
+            "/world/trail_chair",
+            points=_polyline([]),
+            colors=(90, 110, 160),
+            thickness=2.0,
+            thickness_units="screen",
+        )
+        self._trail_leader = scene.add_line_segments(
+            "/world/trail_leader",
+            points=_polyline([]),
+            colors=(40, 40, 40),
+            thickness=2.0,
+            thickness_units="screen",
+        )
+        self._trail_estimate = scene.add_line_segments(
+            "/world/trail_estimate",
+            points=_polyline([]),
+            colors=(240, 120, 20),
+            thickness=1.5,
+            thickness_units="screen",
+        )
+        self._frames = 0
+        self._colours: list[tuple[int, int, int] | None] = [None, None]
+
+    def update(self) -> None:
+        tick = self.state.tick
+        if tick is None:
+            return
+        pose = self.state.chair_pose
+        offset = (-pose.x, -pose.y) if self.follow.value else (0.0, 0.0)
+        self._world.position = (offset[0], offset[1], 0.0)
+        self._chair.position = (pose.x + offset[0], pose.y + offset[1], 0.0)
+        self._chair.wxyz = _yaw_quaternion(pose.yaw)
+        self._update_radios(tick)
+        estimate = estimate_leader(tick.observation, self.mounts, max_age_s=self.fresh_s)
+        if estimate is not None:
+            wx, wy = chair_to_world(pose.x, pose.y, pose.yaw, *estimate)
+            self._estimate.position = (wx, wy, 0.9)
+            self._estimate.visible = True
+            if tick.index % 5 == 0:
+                self.state.add_estimate(wx, wy)
+        else:
+            self._estimate.visible = False
+        if tick.truth is not None:
+            self._leader.position = (tick.truth.leader.x, tick.truth.leader.y, 0.9)
+            self._leader.visible = True
+        self._frames += 1
+        if self._frames % 5 == 0:
+            trails = self.state.trails()
+            self._trail_chair.points = _polyline(trails["chair"])
+            self._trail_leader.points = _polyline(trails["leader"])
+            self._trail_estimate.points = _polyline(trails["estimate"], z=0.9)
+
+    def _update_radios(self, tick: Tick) -> None:
+        for k, (reading, (ring, ray, box)) in enumerate(
+            zip(tick.observation.radios, self._radios, strict=True)
+        ):
+            colour = reading_colour(reading, self.fresh_s)
+            if colour != self._colours[k]:  # only changes travel to the browser
+                self._colours[k] = colour
+                box.color = colour
+                ring.colors = _colour_array(colour, _CIRCLE_SEGMENTS)
+                ray.colors = _colour_array(colour, 1)
+            if reading.range_valid and math.isfinite(reading.range_m):
+                ring.scale = max(reading.range_m, 1e-3)
+                ring.visible = True
+            else:
+                ring.visible = False
+            if reading.range_valid and reading.aoa_valid:
+                r = reading.range_m
+                a = reading.aoa_rad
+                ray.points = np.array(
+                    [[[0.0, 0.0, 0.0], [r * math.cos(a), r * math.sin(a), 0.0]]], dtype=np.float32
+                )
+                ray.visible = True
+            else:
+                ray.visible = False
+
+
+__all__ = ["ScenePanel", "reading_colour"]

@@ -1,0 +1,158 @@
+"""``LiveUI``: the viser UI of a live chair, behind the gateway, and the thread that keeps it current.
+
+Layout (one module a panel): e-stop and mode (:mod:`app.ui.controls`), the teleop page in a frame
+(``web_assets/teleop.html``), status (:mod:`app.ui.status`), recording (:mod:`app.ui.recording`),
+plots (:mod:`app.ui.plots`); the scene (:mod:`app.ui.scene`) fills the rest of the window.
+
+The loop never waits on any of this: :class:`~app.ui.state.LiveState` takes each tick on the loop
+thread in microseconds, and one UI thread reads it and pushes the scene at ``scene_hz``, the status
+at 5 Hz and the plots at 4 Hz (viser sends only the latest value of each property to the browser).
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import logging
+import secrets
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any
+
+from app.live import LiveRuntime
+from app.ui.controls import ControlsPanel
+from app.ui.gateway import Gateway
+from app.ui.plots import PlotsPanel
+from app.ui.recording import RecordingPanel
+from app.ui.scene import ScenePanel
+from app.ui.state import LiveState
+from app.ui.status import StatusPanel, flag_names
+
+log = logging.getLogger(__name__)
+
+TELEOP_FRAME = (
+    '<iframe src="/teleop.html?embed=1" title="teleop" allow="gamepad" '
+    'style="width:100%;height:470px;border:0;border-radius:6px"></iframe>'
+)
+
+
+def is_loopback(host: str) -> bool:
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def resolve_token(host: str, token: str | None) -> str | None:
+    """The access token: the given one, a new one off the loopback interface, else none."""
+    if token:
+        return token
+    return None if is_loopback(host) else secrets.token_urlsafe(16)
+
+
+@dataclass(frozen=True)
+class UiConfig:
+    host: str = "127.0.0.1"
+    port: int = 8080
+    token: str | None = None
+    """Required off the loopback interface (generated there when not given)."""
+    scene_hz: float = 25.0
+
+
+class LiveUI:
+    """Builds the viser server and panels for ``runtime``; ``start()`` serves, ``close()`` stops."""
+
+    def __init__(self, runtime: LiveRuntime, config: UiConfig | None = None) -> None:
+        import viser
+
+        self.runtime = runtime
+        self.config = config or UiConfig()
+        self.token = resolve_token(self.config.host, self.config.token)
+        self.state = LiveState()
+        runtime.add_sink(self.state)
+        import rich
+
+        # viser prints its internal address and server notices with rich's global console, on stdout,
+        # even with verbose=False: users must see only the gateway's address (and --json stays clean).
+        rich.reconfigure(quiet=True)
+        self.viser = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+        server = self.viser
+        server.gui.configure_theme(control_width="large", show_share_button=False, dark_mode=False)
+        self.controls = ControlsPanel(server, runtime)
+        with server.gui.add_folder("Teleop"):
+            server.gui.add_html(TELEOP_FRAME)
+        self.status = StatusPanel(server, runtime, self.state)
+        self.recording = RecordingPanel(server, runtime.recording)
+        self.plots = PlotsPanel(server, self.state)
+        self.scene = ScenePanel(
+            server, self.state, runtime.mounts, fresh_s=runtime.config.safety.uwb_max_age_s
+        )
+        self.gateway = Gateway(
+            hub=runtime.hub,
+            viser_port=server.get_port(),
+            state=self.teleop_state,
+            host=self.config.host,
+            port=self.config.port,
+            token=self.token,
+        )
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.frames = 0
+
+    @property
+    def url(self) -> str:
+        return self.gateway.url()
+
+    def teleop_state(self) -> dict[str, Any]:
+        """What every teleop page is told 20 times a second."""
+        tick = self.state.tick
+        loop = self.runtime.loop
+        return {
+            "applied": [tick.applied.v, tick.applied.omega] if tick else [0.0, 0.0],
+            "mode": loop.mode.name.lower(),
+            "estop": loop.safety.estopped,
+            "flags": flag_names(tick.flags) if tick else [],
+            "takeover": loop.arbiter.takeover,
+            "recording": self.runtime.recording.recording,
+        }
+
+    def start(self) -> None:
+        self.gateway.start()
+        self._thread = threading.Thread(target=self._run, name="followme-ui", daemon=True)
+        self._thread.start()
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+        self.gateway.stop()
+        self.viser.stop()
+
+    def _run(self) -> None:
+        period = 1.0 / self.config.scene_hz
+        every_status = max(1, round(self.config.scene_hz / 5))
+        every_plot = max(1, round(self.config.scene_hz / 4))
+        next_at = time.perf_counter()
+        while not self._stop.is_set():
+            try:
+                self.scene.update()
+                if self.frames % every_status == 0:
+                    self.status.update()
+                    self.controls.update()
+                    self.recording.update()
+                if self.frames % every_plot == 0:
+                    self.plots.update()
+            except Exception:  # a UI hiccup must never take the chair's loop with it
+                log.exception("UI update failed")
+            self.frames += 1
+            next_at += period
+            delay = next_at - time.perf_counter()
+            if delay > 0:
+                self._stop.wait(delay)
+            else:
+                next_at = time.perf_counter()
+
+
+__all__ = ["LiveUI", "UiConfig", "is_loopback", "resolve_token"]

@@ -1,0 +1,74 @@
+"""The status panel: is the loop on time, are the radios alive, who drives, is anything stopping us."""
+
+from __future__ import annotations
+
+import math
+
+import viser
+
+from app.live import LiveRuntime
+from app.ui.state import LiveState
+from recorder.model import TickFlag
+
+SAFETY_FLAGS = (
+    TickFlag.ESTOP,
+    TickFlag.WATCHDOG,
+    TickFlag.STALE_UWB,
+    TickFlag.UWB_STOP,
+    TickFlag.LEADER_FAR,
+    TickFlag.NONFINITE_COMMAND,
+    TickFlag.SPEED_LIMIT,
+    TickFlag.ACCEL_LIMIT,
+    TickFlag.NO_COMMAND,
+    TickFlag.HOLDING,
+    TickFlag.INTERVENTION,
+)
+
+
+def flag_names(flags: TickFlag) -> list[str]:
+    return [f.name for f in SAFETY_FLAGS if flags & f and f.name is not None]
+
+
+def _age(age_s: float) -> str:
+    return "never" if not math.isfinite(age_s) else f"{age_s * 1e3:.0f} ms"
+
+
+def status_markdown(runtime: LiveRuntime, state: LiveState) -> str:
+    tick = state.tick
+    if tick is None:
+        return "Waiting for the first tick…"
+    rates = state.radio_rates_hz()
+    radios = tick.observation.radios
+    applied = tick.applied
+    flags = flag_names(tick.flags)
+    driver = runtime.hub.driver
+    rec = runtime.recording
+    rows = [
+        f"**Loop** {state.loop_rate_hz():.0f} Hz, late p99 {state.lateness_p99_ms():.2f} ms (last 5 s)",
+        *(
+            f"**Radio {k}** {rates[k - 1]:.0f} Hz, last {_age(r.age_s)}"
+            + ("" if r.range_valid else " — **invalid**")
+            for k, r in enumerate(radios, start=1)
+        ),
+        f"**Mode** {tick.mode.name.lower()}"
+        + (" (operator took over)" if runtime.loop.arbiter.takeover else "")
+        + f"; driver: {driver.name if driver else 'nobody'}",
+        f"**Applied** v {applied.v:+.2f} m/s, ω {applied.omega:+.2f} rad/s",
+        "**Safety** " + (", ".join(n.lower().replace("_", " ") for n in flags) if flags else "ok"),
+        "**Recording** " + (f"● {rec.elapsed_s:.0f} s, {rec.ticks} ticks" if rec.recording else "off"),
+    ]
+    return "  \n".join(rows)
+
+
+class StatusPanel:
+    def __init__(self, server: viser.ViserServer, runtime: LiveRuntime, state: LiveState) -> None:
+        self.runtime = runtime
+        self.state = state
+        with server.gui.add_folder("Status"):
+            self.text = server.gui.add_markdown("Waiting for the first tick…")
+
+    def update(self) -> None:
+        self.text.content = status_markdown(self.runtime, self.state)
+
+
+__all__ = ["SAFETY_FLAGS", "StatusPanel", "flag_names", "status_markdown"]
