@@ -10,13 +10,22 @@ module never imports the UI's panels.
 Python's default GIL switch interval is 5 ms: a loop thread waking from its sleep while another
 thread computes would wait that long for the interpreter, several times the lateness budget of a
 50 Hz tick. The runtime lowers it to 0.5 ms while it runs (and restores it), so the loop thread gets
-the interpreter back within a fraction of a millisecond; measured in ``bench/bench_live.py``.
+the interpreter back within a fraction of a millisecond.
+
+The kernel is the other half: with the UI's threads and a browser busy on a 2-core laptop, a waking
+loop thread can wait several milliseconds for a core (the scheduler's wake-up granularity). So the
+loop thread asks for real-time scheduling (``SCHED_FIFO``, priority 10, the way ros2_control runs its
+control thread), and failing that a higher priority (nice -10), and runs as it is if neither is
+permitted (``docs/ui.md`` shows how to allow it). ``LiveRuntime.scheduling`` says what it got.
+Measured in ``bench/bench_live.py``: loop lateness p99 6.5 ms with a browser on the UI without it,
+1.8 ms with it.
 """
 
 from __future__ import annotations
 
 import json
 import logging
+import os
 import sys
 import threading
 from dataclasses import asdict, dataclass, field
@@ -38,6 +47,23 @@ log = logging.getLogger(__name__)
 
 SWITCH_INTERVAL_S = 0.0005
 """The GIL switch interval while a live loop runs (Python's default: 0.005 s)."""
+
+
+def request_realtime(priority: int) -> str:
+    """Ask the kernel to favour the calling thread; returns what was granted, in words."""
+    if priority <= 0:
+        return "normal (not requested)"
+    tid = threading.get_native_id()
+    try:
+        os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+        return f"SCHED_FIFO {priority}"
+    except (OSError, AttributeError):
+        pass
+    try:
+        os.setpriority(os.PRIO_PROCESS, tid, -10)
+        return "nice -10"
+    except (OSError, AttributeError):
+        return "normal (no permission for real-time scheduling; see docs/ui.md)"
 
 
 class NullBase:
@@ -70,6 +96,8 @@ class LiveConfig:
     """A checkpoint to load at start (it only drives when the operator picks a policy mode)."""
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     baseline: BaselineConfig = field(default_factory=BaselineConfig)
+    realtime_priority: int = 10
+    """``SCHED_FIFO`` priority asked for the loop thread (0: do not ask)."""
 
     def __post_init__(self) -> None:
         if self.uwb != "sim":
@@ -122,6 +150,8 @@ class LiveRuntime:
         self._thread: threading.Thread | None = None
         self._previous_switch = sys.getswitchinterval()
         self.error: BaseException | None = None
+        self.scheduling = "not started"
+        """What the kernel granted the loop thread (``request_realtime``)."""
 
     # -- lifecycle ------------------------------------------------------------------------------------
 
@@ -133,6 +163,8 @@ class LiveRuntime:
         self._thread.start()
 
     def _run(self) -> None:
+        self.scheduling = request_realtime(self.config.realtime_priority)
+        log.info("loop thread scheduling: %s", self.scheduling)
         try:
             self.loop.run()
         except BaseException as exc:  # the loop's own failure: recorded, the base was told to stop
@@ -199,4 +231,4 @@ class LiveRuntime:
         }
 
 
-__all__ = ["SWITCH_INTERVAL_S", "LiveConfig", "LiveRuntime", "NullBase"]
+__all__ = ["SWITCH_INTERVAL_S", "LiveConfig", "LiveRuntime", "NullBase", "request_realtime"]

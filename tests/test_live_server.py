@@ -213,7 +213,10 @@ def test_without_the_token_page_and_sockets_are_refused(tmp_path: Path) -> None:
         assert status == 200 and b"<html" in body.lower()
         assert TOKEN_COOKIE in headers.get("Set-Cookie", "")
         cookie = {"Cookie": f"{TOKEN_COOKIE}=s3cret-token"}
-        assert _get(base + "/teleop.js", cookie)[0] == 200
+        assert _get(base + "/teleop.html", cookie)[0] == 200
+        assert _get(base + "/teleop.js")[0] == 200  # code only: the frame on the other site needs it
+        with connect(ws_url(ui) + "?token=s3cret-token") as ws:  # how that frame's socket authenticates
+            assert _welcome(ws)["id"] >= 1
         with connect(ws_url(ui), additional_headers=cookie) as ws:
             assert _welcome(ws)["id"] >= 1
 

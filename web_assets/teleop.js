@@ -1,9 +1,9 @@
 // followme teleop: keyboard, touch joystick and gamepad -> (v, omega) over a WebSocket at 50 Hz.
 //
-// The page only ever sends what is held right now. It sends at once on every change (a key press must
-// not wait for the next 20 ms slot) and then every 20 ms while something is held (the deadman: a drive
-// key, a finger on the joystick, LB/RB on a gamepad). Letting go sends one "released" message and then
-// nothing. The chair's safety does not depend on this page: the loop's watchdog stops the chair when
+// The page only ever sends what is held right now (the deadman: a drive key, a finger on the joystick,
+// LB/RB on a gamepad). A worker (teleop-worker.js) owns the socket: it sends at once on every change
+// (a key press must not wait for the next 20 ms slot) and then every 20 ms while something is held;
+// letting go sends one "released" message and then nothing. The chair's safety does not depend on this page: the loop's watchdog stops the chair when
 // commands stop arriving (closed tab, hidden tab, lost network) within 250 ms.
 "use strict";
 
@@ -21,38 +21,40 @@
 
   const state = {
     socket: null, connected: false, id: null, seq: 0, limits: { v: 1.2, omega: 1.5 },
-    keys: new Set(), stick: null, pad: null, wasHeld: false, youDrive: false,
+    keys: new Set(), stick: null, pad: null, youDrive: false,
     rtts: [], last: null, acks: 0, refused: 0,
   };
   window.followmeTeleop = state; // for tests and for the curious
 
-  // -- the socket ---------------------------------------------------------------------------------------
-  let retryMs = 250;
+  // -- the socket lives in a worker (teleop-worker.js): its 50 Hz timer never waits on this thread --
+  const worker = new Worker("/teleop-worker.js");
+  function send(obj) { worker.postMessage({ type: "send", msg: obj }); }
+  worker.onmessage = (event) => {
+    const msg = event.data;
+    if (msg.type === "socket") { state.connected = msg.open; if (!msg.open) state.youDrive = false; show(); }
+    else if (msg.type === "welcome") { state.id = msg.id; state.limits = msg.limits; }
+    else if (msg.type === "ack") onAck(msg);
+    else if (msg.type === "state") { state.last = msg; state.youDrive = msg.you_drive; show(); }
+    else if (msg.type === "sent") {
+      state.seq = msg.seq;
+      ui.sent.textContent = `${msg.cmd.v.toFixed(2)} m/s · ${msg.cmd.omega.toFixed(2)} rad/s`;
+    }
+  };
   function connect() {
     const scheme = location.protocol === "https:" ? "wss" : "ws";
     const name = params.get("name") || (params.get("embed") ? "ui panel" : navigator.platform || "browser");
-    const ws = new WebSocket(`${scheme}://${location.host}/teleop/ws?name=${encodeURIComponent(name)}`);
-    state.socket = ws;
-    ws.onopen = () => { state.connected = true; retryMs = 250; show(); };
-    ws.onclose = () => {
-      state.connected = false; state.youDrive = false; show();
-      setTimeout(connect, retryMs); retryMs = Math.min(retryMs * 2, 4000);
-    };
-    ws.onmessage = (event) => {
-      const msg = JSON.parse(event.data);
-      if (msg.type === "welcome") { state.id = msg.id; state.limits = msg.limits; }
-      else if (msg.type === "ack") onAck(msg);
-      else if (msg.type === "state") { state.last = msg; state.youDrive = msg.you_drive; show(); }
-    };
-  }
-  function send(obj) {
-    if (state.socket && state.socket.readyState === WebSocket.OPEN) state.socket.send(JSON.stringify(obj));
+    // A token in this page's address goes on to the socket: a frame on another site gets no cookie.
+    const token = params.get("token") ? `&token=${encodeURIComponent(params.get("token"))}` : "";
+    worker.postMessage({
+      type: "connect",
+      url: `${scheme}://${location.host}/teleop/ws?name=${encodeURIComponent(name)}${token}`,
+    });
   }
   function onAck(msg) {
     state.acks += 1;
     if (!msg.accepted) state.refused += 1;
-    if (typeof msg.t === "number") {
-      state.rtts.push(performance.now() - msg.t);
+    if (typeof msg.rtt_ms === "number") {
+      state.rtts.push(msg.rtt_ms);
       if (state.rtts.length > 25) state.rtts.shift();
     }
   }
@@ -75,18 +77,10 @@
     return state.pad || state.stick || fromKeys();
   }
 
-  let lastSent = { v: 0, omega: 0 };
+  // Tell the worker what is held: at once on every change, and every 20 ms as a sign of life.
   function tick() {
     pollGamepad();
-    const cmd = held();
-    if (cmd) {
-      send({ type: "cmd", seq: ++state.seq, v: cmd.v, omega: cmd.omega, deadman: true, t: performance.now() });
-      lastSent = cmd; state.wasHeld = true;
-    } else if (state.wasHeld) {
-      send({ type: "cmd", seq: ++state.seq, v: 0, omega: 0, deadman: false, t: performance.now() });
-      lastSent = { v: 0, omega: 0 }; state.wasHeld = false;
-    }
-    ui.sent.textContent = `${lastSent.v.toFixed(2)} m/s · ${lastSent.omega.toFixed(2)} rad/s`;
+    worker.postMessage({ type: "held", cmd: held() });
   }
   function sendNow() { tick(); }
   function releaseAll() { state.keys.clear(); state.stick = null; resetKnob(); tick(); }
@@ -133,7 +127,14 @@
 
   // -- gamepad (standard mapping: axes 0/1 left stick, buttons 4/5 LB/RB) ------------------------------
   function pollGamepad() {
-    const pads = navigator.getGamepads ? Array.from(navigator.getGamepads()).filter(Boolean) : [];
+    let pads = [];
+    try {
+      pads = navigator.getGamepads ? Array.from(navigator.getGamepads()).filter(Boolean) : [];
+    } catch (err) { // a frame whose embedder did not allow the gamepad feature
+      ui.gamepad.textContent = "gamepad: not allowed in this frame (open /teleop.html on its own)";
+      state.pad = null;
+      return;
+    }
     if (pads.length === 0) { state.pad = null; return; }
     const gp = pads[0];
     const deadman = (gp.buttons[4] && gp.buttons[4].pressed) || (gp.buttons[5] && gp.buttons[5].pressed);

@@ -11,7 +11,8 @@ address. Every request passes the same checks before anything is served:
 - **Origin.** A browser's WebSocket must come from a page of this same host and port (the ``Origin``
   header's host equals ``Host``), so another site open in the same browser cannot drive the chair.
 
-Then it routes: ``/teleop.html`` and its script and style from ``web_assets/``; the socket at
+The teleop page's script, worker and style are the only things served without the token (code, no
+state). Then it routes: ``/teleop.html`` and those files from ``web_assets/``; the socket at
 ``/teleop/ws`` to the :class:`~app.teleop.TeleopHub` (JSON messages, see ``docs/ui.md``); everything
 else is relayed to viser, page and socket, unchanged.
 """
@@ -43,14 +44,19 @@ log = logging.getLogger(__name__)
 
 TOKEN_COOKIE = "followme_token"
 TELEOP_SOCKET = "/teleop/ws"
+TELEOP_FRAME_PATH = "/teleop-frame"
 STATE_PERIOD_S = 0.05
 """How often a teleop page is told what the chair applied (20 Hz)."""
 _ASSETS = {
     "/teleop.html": ("teleop.html", "text/html; charset=utf-8"),
     "/teleop": ("teleop.html", "text/html; charset=utf-8"),
     "/teleop.js": ("teleop.js", "application/javascript"),
+    "/teleop-worker.js": ("teleop-worker.js", "application/javascript"),
     "/teleop.css": ("teleop.css", "text/css; charset=utf-8"),
 }
+_PUBLIC = frozenset({"/teleop.js", "/teleop.css", "/teleop-worker.js"})
+"""Code and style only (no state, no control): served without the token, because the teleop frame on
+the other loopback name gets no cookie for its subresources (they would be third-party)."""
 _MAX_MESSAGE = 50 * 1024 * 1024
 
 
@@ -165,16 +171,18 @@ class Gateway:
         return bool(value) and hmac.compare_digest(value, self.token), False
 
     async def _process_request(self, connection: ServerConnection, request: Request) -> Response | None:
-        allowed, set_cookie = self._authorized(request)
-        if not allowed:
-            return _forbidden("This followme UI needs its access token: open the address followme printed.")
         path = urlsplit(request.path).path
+        allowed, set_cookie = self._authorized(request)
+        if not allowed and path not in _PUBLIC:
+            return _forbidden("This followme UI needs its access token: open the address followme printed.")
         if request.headers.get("Upgrade", "").lower() == "websocket":
             origin = request.headers.get("Origin")
             if origin is not None and urlsplit(origin).netloc != request.headers.get("Host", ""):
                 return _forbidden("WebSocket from another site refused.")
             return None
-        if path in _ASSETS:
+        if path == TELEOP_FRAME_PATH:
+            response = self._teleop_frame()
+        elif path in _ASSETS:
             response = self._asset(path)
         else:
             response = await self._relay_http(request)
@@ -189,6 +197,39 @@ class Gateway:
         body = self._cache[name]
         headers = Headers(
             [("Content-Type", mime), ("Content-Length", str(len(body))), ("Cache-Control", "no-cache")]
+        )
+        return Response(200, "OK", headers, body)
+
+    def _teleop_frame(self) -> Response:
+        """The viser panel's frame: a hop to the teleop page on the other loopback name, when there is one.
+
+        A frame of the same site shares the page's main thread, and in a software-rendered browser
+        each frame of the 3D scene holds that thread for 50-200 ms, so keys would wait that long. A
+        frame of another site (``localhost`` for a page at ``127.0.0.1`` and back) gets a process of
+        its own. Cookies do not cross sites, so the hop carries the token in the address; it falls
+        back to the same site when the other name does not answer (or there is none, on a LAN).
+        """
+        token = json.dumps(self.token or "")
+        body = f"""<!doctype html><meta charset=utf-8><title>teleop</title><script>
+(function () {{
+  const token = {token};
+  const other = {{"127.0.0.1": "localhost", "localhost": "127.0.0.1"}}[location.hostname];
+  const query = "?embed=1&name=ui%20panel" + (token ? "&token=" + encodeURIComponent(token) : "");
+  const here = location.protocol + "//" + location.host + "/teleop.html" + query;
+  if (!other) {{ location.replace(here); return; }}
+  const there = location.protocol + "//" + other + ":" + location.port + "/teleop.html" + query;
+  const timer = setTimeout(() => location.replace(here), 1500);
+  fetch(there, {{ mode: "no-cors", cache: "no-store" }})
+    .then(() => {{ clearTimeout(timer); location.replace(there); }})
+    .catch(() => {{ clearTimeout(timer); location.replace(here); }});
+}})();
+</script>""".encode()
+        headers = Headers(
+            [
+                ("Content-Type", "text/html; charset=utf-8"),
+                ("Content-Length", str(len(body))),
+                ("Cache-Control", "no-store"),
+            ]
         )
         return Response(200, "OK", headers, body)
 
@@ -337,4 +378,4 @@ class Gateway:
                 await asyncio.sleep(STATE_PERIOD_S)
 
 
-__all__ = ["TELEOP_SOCKET", "TOKEN_COOKIE", "Gateway", "assets_folder"]
+__all__ = ["TELEOP_FRAME_PATH", "TELEOP_SOCKET", "TOKEN_COOKIE", "Gateway", "assets_folder"]

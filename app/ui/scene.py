@@ -47,6 +47,11 @@ def _colour_array(colour: tuple[int, int, int], segments: int) -> np.ndarray:
     return np.broadcast_to(np.asarray(colour, dtype=np.uint8), (segments, 2, 3)).copy()
 
 
+def _show(handle: viser.SceneNodeHandle, visible: bool) -> None:
+    if handle.visible != visible:  # an unchanged property still costs a message
+        handle.visible = visible
+
+
 def reading_colour(reading: UwbReading, max_age_s: float) -> tuple[int, int, int]:
     if not reading.range_valid:
         return RED
@@ -69,11 +74,18 @@ class ScenePanel:
         self.fresh_s = fresh_s
         scene = server.scene
         scene.set_up_direction("+z")
+        # Plain lights, no environment map and no shadows: on a tablet or in a software-rendered browser
+        # a shadowed, image-lit frame costs hundreds of milliseconds, and the page (with the teleop panel
+        # in it) would answer keys that late.
+        scene.configure_environment_map(hdri=None)
+        scene.configure_default_lights(enabled=True, cast_shadow=False)
         server.initial_camera.position = (-5.0, -3.0, 5.5)
         server.initial_camera.look_at = (1.5, 0.0, 0.0)
         self.follow = server.gui.add_checkbox("Follow chair", initial_value=True)
         self._world = scene.add_frame("/world", show_axes=False)
-        scene.add_grid("/world/grid", width=60.0, height=60.0, cell_size=0.5, section_size=5.0)
+        self.grid = scene.add_grid(
+            "/world/grid", width=60.0, height=60.0, cell_size=1.0, section_size=5.0, shadow_opacity=0.0
+        )
         self._chair = scene.add_frame("/chair", show_axes=False)
         scene.add_box(
             "/chair/body", color=(90, 110, 160), dimensions=(0.9, 0.6, 0.5), position=(0.0, 0.0, 0.25)
@@ -93,7 +105,13 @@ class ScenePanel:
             scene.add_frame(
                 name, show_axes=False, position=(mount.x, mount.y, 0.5), wxyz=_yaw_quaternion(mount.yaw)
             )
-            box = scene.add_box(f"{name}/device", color=GREEN, dimensions=(0.08, 0.08, 0.04))
+            box = scene.add_box(
+                f"{name}/device",
+                color=GREEN,
+                dimensions=(0.08, 0.08, 0.04),
+                cast_shadow=False,
+                receive_shadow=False,
+            )
             ring = scene.add_line_segments(
                 f"{name}/range", points=circle, colors=GREEN, thickness=2.0, thickness_units="screen"
             )
@@ -105,8 +123,17 @@ class ScenePanel:
                 thickness_units="screen",
             )
             self._radios.append((ring, ray, box))
-        self._estimate = scene.add_icosphere("/world/estimate", radius=0.12, color=(240, 120, 20))
-        self._leader = scene.add_icosphere("/world/leader", radius=0.15, color=(40, 40, 40), visible=False)
+        self._estimate = scene.add_icosphere(
+            "/world/estimate", radius=0.12, color=(240, 120, 20), cast_shadow=False, receive_shadow=False
+        )
+        self._leader = scene.add_icosphere(
+            "/world/leader",
+            radius=0.15,
+            color=(40, 40, 40),
+            visible=False,
+            cast_shadow=False,
+            receive_shadow=False,
+        )
         self._trail_chair = scene.add_line_segments(
             "/world/trail_chair",
             points=_polyline([]),
@@ -145,20 +172,20 @@ class ScenePanel:
         if estimate is not None:
             wx, wy = chair_to_world(pose.x, pose.y, pose.yaw, *estimate)
             self._estimate.position = (wx, wy, 0.9)
-            self._estimate.visible = True
+            _show(self._estimate, True)
             if tick.index % 5 == 0:
                 self.state.add_estimate(wx, wy)
         else:
-            self._estimate.visible = False
+            _show(self._estimate, False)
         if tick.truth is not None:
             self._leader.position = (tick.truth.leader.x, tick.truth.leader.y, 0.9)
-            self._leader.visible = True
+            _show(self._leader, True)
         self._frames += 1
         if self._frames % 5 == 0:
             trails = self.state.trails()
             self._trail_chair.points = _polyline(trails["chair"])
             self._trail_leader.points = _polyline(trails["leader"])
-            self._trail_estimate.points = _polyline(trails["estimate"], z=0.9)
+            self._trail_estimate.points = _polyline(trails["estimate"], z=0.03)
 
     def _update_radios(self, tick: Tick) -> None:
         for k, (reading, (ring, ray, box)) in enumerate(
@@ -172,18 +199,18 @@ class ScenePanel:
                 ray.colors = _colour_array(colour, 1)
             if reading.range_valid and math.isfinite(reading.range_m):
                 ring.scale = max(reading.range_m, 1e-3)
-                ring.visible = True
+                _show(ring, True)
             else:
-                ring.visible = False
+                _show(ring, False)
             if reading.range_valid and reading.aoa_valid:
                 r = reading.range_m
                 a = reading.aoa_rad
                 ray.points = np.array(
                     [[[0.0, 0.0, 0.0], [r * math.cos(a), r * math.sin(a), 0.0]]], dtype=np.float32
                 )
-                ray.visible = True
+                _show(ray, True)
             else:
-                ray.visible = False
+                _show(ray, False)
 
 
 __all__ = ["ScenePanel", "reading_colour"]

@@ -31,7 +31,7 @@ from app.ui.status import StatusPanel, flag_names
 log = logging.getLogger(__name__)
 
 TELEOP_FRAME = (
-    '<iframe src="/teleop.html?embed=1" title="teleop" allow="gamepad" '
+    '<iframe src="/teleop-frame" title="teleop" allow="gamepad *" '
     'style="width:100%;height:470px;border:0;border-radius:6px"></iframe>'
 )
 
@@ -137,13 +137,16 @@ class LiveUI:
         next_at = time.perf_counter()
         while not self._stop.is_set():
             try:
-                self.scene.update()
-                if self.frames % every_status == 0:
-                    self.status.update()
-                    self.controls.update()
-                    self.recording.update()
-                if self.frames % every_plot == 0:
-                    self.plots.update()
+                # One batch per frame: viser wakes its event loop once, not once per property (which
+                # made its thread contend with the loop's for the interpreter 15 times a frame).
+                with self.viser.atomic():
+                    self.scene.update()
+                    if self.frames % every_status == 0:
+                        self.status.update()
+                        self.controls.update()
+                        self.recording.update()
+                    if self.frames % every_plot == 0:
+                        self.plots.update()
             except Exception:  # a UI hiccup must never take the chair's loop with it
                 log.exception("UI update failed")
             self.frames += 1

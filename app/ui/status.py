@@ -44,7 +44,8 @@ def status_markdown(runtime: LiveRuntime, state: LiveState) -> str:
     driver = runtime.hub.driver
     rec = runtime.recording
     rows = [
-        f"**Loop** {state.loop_rate_hz():.0f} Hz, late p99 {state.lateness_p99_ms():.2f} ms (last 5 s)",
+        f"**Loop** {state.loop_rate_hz():.0f} Hz, late p99 {state.lateness_p99_ms():.2f} ms (last 5 s), "
+        f"{runtime.scheduling}",
         *(
             f"**Radio {k}** {rates[k - 1]:.0f} Hz, last {_age(r.age_s)}"
             + ("" if r.range_valid else " — **invalid**")

@@ -1,0 +1,184 @@
+"""The live UI in a real browser: Debian's Chromium, driven by Playwright, against the real server.
+
+What an operator does: open the UI, drive with the keyboard in the teleop panel, record, let go,
+close the page, press the e-stop; a second operator must take control before driving; without the
+token nothing is served.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from app.ui.server import LiveUI
+from recorder.model import TickFlag
+from recorder.reader import read_session
+from tests.browser import chromium, require_browser
+from tests.live_helpers import live_chair, wait_until
+
+pytestmark = [pytest.mark.browser, pytest.mark.slow]
+
+
+@pytest.fixture(scope="module")
+def browser() -> Iterator[Any]:
+    require_browser()
+    with chromium() as b:
+        yield b
+
+
+def _applied_v(ui: LiveUI) -> float:
+    tick = ui.runtime.loop.last_tick
+    return tick.applied.v if tick is not None else 0.0
+
+
+def _driver_name(ui: LiveUI) -> str | None:
+    driver = ui.runtime.hub.driver
+    return driver.name if driver is not None else None
+
+
+def _open_ui(browser: Any, ui: LiveUI) -> tuple[Any, Any]:
+    """The viser UI with its teleop frame connected; returns (page, teleop frame)."""
+    page = browser.new_page(viewport={"width": 1400, "height": 1000})
+    page.goto(ui.url)
+    page.get_by_role("button", name="Start recording").wait_for(timeout=20_000)
+    frame = page.frame_locator("iframe[title=teleop]")
+    frame.locator("#status").filter(has_text="connected").wait_for(timeout=10_000)
+    return page, frame
+
+
+def _open_teleop(browser: Any, ui: LiveUI, name: str) -> Any:
+    page = browser.new_page()
+    page.goto(ui.gateway.url("/teleop.html") + ("&" if ui.token else "?") + f"name={name}")
+    page.locator("#status").filter(has_text="connected").wait_for(timeout=10_000)
+    return page
+
+
+def test_holding_a_key_drives_records_and_releasing_stops(browser: Any, tmp_path: Path) -> None:
+    with live_chair(tmp_path) as ui:
+        page, frame = _open_ui(browser, ui)
+        page.get_by_role("button", name="Start recording").click()
+        assert wait_until(lambda: ui.runtime.recording.recording)
+        frame.locator("#readout").click()  # focus the teleop panel: keys go to it
+        page.keyboard.down("w")
+        assert wait_until(lambda: _applied_v(ui) > 0.5, 3.0)
+        tick = ui.runtime.loop.last_tick
+        assert tick is not None and tick.human is not None and tick.human.v == pytest.approx(0.8)
+        frame.locator("#applied").filter(has_text="0.").wait_for()
+        page.keyboard.up("w")
+        released = time.monotonic()
+        assert wait_until(lambda: _applied_v(ui) == 0.0, 1.0, 0.002)
+        assert time.monotonic() - released < 0.25
+        time.sleep(0.2)
+        page.get_by_role("button", name="Stop recording").click()
+        assert wait_until(lambda: not ui.runtime.recording.recording and bool(ui.runtime.recording.sessions))
+        path = ui.runtime.recording.sessions[-1].path
+        page.close()
+    arrays = read_session(path)
+    pressed = arrays.human_valid & (arrays.human[:, 0] > 0.7)
+    assert pressed.sum() > 20
+    assert np.max(arrays.applied[:, 0]) > 0.5
+    assert arrays.applied[-1, 0] == 0.0 and arrays.flags[-1] & TickFlag.WATCHDOG
+    assert arrays.metadata["source"] == "simulator"
+
+
+def test_closing_the_page_stops_the_chair_within_250_ms(browser: Any, tmp_path: Path) -> None:
+    with live_chair(tmp_path) as ui:
+        page = _open_teleop(browser, ui, "phone")
+        page.locator("#readout").click()
+        page.keyboard.down("ArrowUp")
+        assert wait_until(lambda: _applied_v(ui) > 0.5, 3.0)
+        page.close()
+        closed = time.monotonic()
+        assert wait_until(lambda: _applied_v(ui) == 0.0, 1.0, 0.002)
+        assert time.monotonic() - closed <= 0.25
+
+
+def test_estop_in_the_ui_latches_until_reset(browser: Any, tmp_path: Path) -> None:
+    with live_chair(tmp_path) as ui:
+        page, frame = _open_ui(browser, ui)
+        frame.locator("#readout").click()
+        page.keyboard.down("w")
+        assert wait_until(lambda: _applied_v(ui) > 0.3, 3.0)
+        page.get_by_role("button", name="E-STOP").click()
+        assert wait_until(lambda: ui.runtime.loop.safety.estopped, 2.0)
+        assert wait_until(lambda: _applied_v(ui) == 0.0, 0.5)
+        frame.locator("#status").filter(has_text="E-STOP").wait_for(timeout=5_000)
+        time.sleep(0.3)
+        assert _applied_v(ui) == 0.0  # the key is still held: the latch holds
+        page.keyboard.up("w")
+        page.get_by_role("button", name="Reset e-stop").click()
+        assert wait_until(lambda: not ui.runtime.loop.safety.estopped, 2.0)
+        page.close()
+
+
+def test_teleop_page_estop_button(browser: Any, tmp_path: Path) -> None:
+    with live_chair(tmp_path) as ui:
+        page = _open_teleop(browser, ui, "watcher")
+        page.locator("#estop").click()
+        assert wait_until(lambda: ui.runtime.loop.safety.estopped, 2.0)
+        page.close()
+
+
+def test_a_second_client_must_take_control(browser: Any, tmp_path: Path) -> None:
+    with live_chair(tmp_path) as ui:
+        first = _open_teleop(browser, ui, "first")
+        second = _open_teleop(browser, ui, "second")
+        first.locator("#readout").click()
+        first.keyboard.down("w")
+        assert wait_until(lambda: _applied_v(ui) > 0.3, 3.0)
+        second.locator("#driver").filter(has_text="first drives").wait_for(timeout=5_000)
+        second.locator("#readout").click()
+        second.keyboard.down("s")  # refused: first holds the lock
+        time.sleep(0.3)
+        tick = ui.runtime.loop.last_tick
+        assert tick is not None and tick.human is not None and tick.human.v > 0
+        assert second.evaluate("window.followmeTeleop.refused") > 0
+        second.keyboard.up("s")
+        second.once("dialog", lambda dialog: dialog.accept())
+        second.locator("#take").click()
+        assert wait_until(lambda: _driver_name(ui) == "second")
+        second.locator("#readout").click()
+        second.keyboard.down("s")
+        assert wait_until(
+            lambda: ui.runtime.loop.last_tick is not None
+            and ui.runtime.loop.last_tick.human is not None
+            and ui.runtime.loop.last_tick.human.v < 0,
+            3.0,
+        )
+        first.locator("#driver").filter(has_text="second drives").wait_for(timeout=5_000)
+        first.close()
+        second.close()
+
+
+def test_without_the_token_the_browser_is_refused(browser: Any, tmp_path: Path) -> None:
+    with live_chair(tmp_path, token="field-token-123") as ui:
+        page = browser.new_page()
+        response = page.goto(f"http://127.0.0.1:{ui.gateway.port}/")
+        assert response is not None and response.status == 403
+        assert "access token" in page.content()
+        response = page.goto(f"http://127.0.0.1:{ui.gateway.port}/teleop.html")
+        assert response is not None and response.status == 403
+        assert ui.runtime.hub.clients == []
+        page.goto(ui.url)  # with ?token=: the cookie carries it to the sockets
+        page.get_by_role("button", name="Start recording").wait_for(timeout=20_000)
+        assert wait_until(lambda: len(ui.runtime.hub.clients) == 1, 10.0)  # the teleop frame connected
+        page.close()
+
+
+def test_page_screenshot_shows_the_ui_in_use(browser: Any, tmp_path: Path) -> None:
+    with live_chair(tmp_path) as ui:
+        page, frame = _open_ui(browser, ui)
+        frame.locator("#readout").click()
+        page.keyboard.down("w")
+        assert wait_until(lambda: _applied_v(ui) > 0.5, 3.0)
+        time.sleep(1.0)
+        shot = tmp_path / "ui.png"
+        page.screenshot(path=str(shot))
+        page.keyboard.up("w")
+        page.close()
+    assert shot.stat().st_size > 20_000  # a rendered page, not a blank one
