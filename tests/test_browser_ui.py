@@ -145,9 +145,11 @@ def test_a_second_client_must_take_control(browser: Any, tmp_path: Path) -> None
         second.locator("#readout").click()
         second.keyboard.down("s")
         assert wait_until(
-            lambda: ui.runtime.loop.last_tick is not None
-            and ui.runtime.loop.last_tick.human is not None
-            and ui.runtime.loop.last_tick.human.v < 0,
+            lambda: (
+                ui.runtime.loop.last_tick is not None
+                and ui.runtime.loop.last_tick.human is not None
+                and ui.runtime.loop.last_tick.human.v < 0
+            ),
             3.0,
         )
         first.locator("#driver").filter(has_text="second drives").wait_for(timeout=5_000)

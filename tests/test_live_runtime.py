@@ -1,0 +1,209 @@
+"""The live runtime without a browser: state collection, recording control, policy modes, the CLI."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+import urllib.request
+from pathlib import Path
+
+import pytest
+
+from app.clock import SimulatedClock
+from app.live import LiveConfig, LiveRuntime, request_realtime
+from app.recording import session_filename
+from app.ui.controls import available_modes
+from app.ui.server import is_loopback, resolve_token
+from app.ui.state import LiveState
+from recorder.model import TICK_PERIOD_S, Command, GroundTruth, Mode, Observation, Pose2D, Tick, UwbReading
+from recorder.reader import read_session
+from tests.test_evaluation import _checkpoint
+
+
+def _tick(i: int, v: float = 0.5, omega: float = 0.0, truth: bool = False, r: float = 2.0) -> Tick:
+    stamp = 1_000_000_000_000 + i * 20_000_000
+    reading = UwbReading(r, 0.1, True, True, 0.01, stamp)
+    return Tick(
+        index=i,
+        stamp_ns=stamp,
+        mode=Mode.MANUAL,
+        observation=Observation((reading, reading), stamp),
+        applied=Command(v, omega),
+        human=Command(v, omega),
+        human_age_s=0.01,
+        truth=GroundTruth(Pose2D(3.0, 0.0, 0.0), Pose2D(i * 0.01, 0.0, 0.0)) if truth else None,
+    )
+
+
+def test_state_keeps_the_last_ten_seconds_in_order() -> None:
+    state = LiveState()
+    for i in range(700):
+        state.on_tick(_tick(i, v=i / 1000.0))
+    h = state.history()
+    assert len(h.t) == round(10.0 / TICK_PERIOD_S)
+    assert h.t[-1] == 0.0 and h.t[0] == pytest.approx(-(len(h.t) - 1) * TICK_PERIOD_S)
+    assert h.v[-1] == pytest.approx(0.699) and h.v[0] == pytest.approx(0.2)
+    assert (h.r1 == 2.0).all()
+
+
+def test_state_dead_reckons_without_ground_truth_and_follows_truth_with_it() -> None:
+    state = LiveState()
+    for i in range(50):  # 1 s at 0.5 m/s straight ahead
+        state.on_tick(_tick(i, v=0.5))
+    assert state.chair_pose.x == pytest.approx(0.5 * 50 * TICK_PERIOD_S, rel=1e-6)  # 50 ticks of 20 ms
+    truth = LiveState()
+    for i in range(10):
+        truth.on_tick(_tick(i, truth=True))
+    assert truth.chair_pose.x == pytest.approx(0.09)
+    assert truth.trails()["leader"][0] == (3.0, 0.0)
+
+
+def test_invalid_readings_plot_as_gaps() -> None:
+    state = LiveState()
+    tick = _tick(0)
+    bad = UwbReading()
+    state.on_tick(dataclasses.replace(tick, observation=Observation((bad, bad), tick.stamp_ns)))
+    assert math.isnan(state.history().r1[-1])
+
+
+def test_recording_control_starts_stops_and_keeps_the_notes(tmp_path: Path) -> None:
+    runtime = LiveRuntime(LiveConfig(sessions=tmp_path, scenario="line"), clock=SimulatedClock())
+    path = runtime.recording.start("walk by the lake", "first try")
+    with pytest.raises(RuntimeError, match="already recording"):
+        runtime.recording.start()
+    runtime.recording.set_notes("first try; leader stumbled at 0:40")
+    thread = threading.Thread(target=runtime.loop.run, kwargs={"max_ticks": 100})
+    thread.start()
+    thread.join(10)
+    assert not thread.is_alive()
+    assert runtime.recording.recording
+    session = runtime.recording.stop()
+    assert session is not None and session.path == path and not session.error
+    assert runtime.recording.stop() is None
+    arrays = read_session(path)
+    assert arrays.metadata["session_name"] == "walk by the lake"
+    assert arrays.metadata["operator_notes"] == "first try; leader stumbled at 0:40"
+    assert arrays.metadata["controller"] == "browser"
+    assert len(arrays.t) > 90
+    assert path.name.startswith("walk-by-the-lake-")
+
+
+def test_session_filenames_are_safe() -> None:
+    name = session_filename("../../etc/pass wd", 0.0)
+    assert "/" not in name and name.endswith(".mcap") and not name.startswith(".")
+    assert session_filename("", 0.0).startswith("session-")
+
+
+def test_config_refuses_what_this_build_cannot_drive(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="--uwb"):
+        LiveConfig(uwb="/dev/ttyUSB0:nlink")
+    with pytest.raises(ValueError, match="--base"):
+        LiveConfig(base="/dev/ttyACM0")
+
+
+def test_policy_modes_appear_once_a_policy_is_loaded(tmp_path: Path) -> None:
+    assert "autonomous" not in available_modes(False)
+    assert available_modes(True) == ("manual", "shadow", "autonomous", "baseline")
+    runtime = LiveRuntime(LiveConfig(sessions=tmp_path, scenario="line"), clock=SimulatedClock())
+    with pytest.raises(ValueError, match="needs a policy"):
+        runtime.request_mode(Mode.SHADOW)
+    runtime.load_policy(_checkpoint("mlp"))
+    runtime.loop.run(max_ticks=2)
+    runtime.request_mode(Mode.SHADOW)
+    runtime.loop.run(max_ticks=5)
+    tick = runtime.loop.last_tick
+    assert tick is not None and tick.mode is Mode.SHADOW and tick.controller is not None
+    assert runtime.session_metadata()["policy"].endswith("ckpt-mlp")
+
+
+def test_token_rules() -> None:
+    assert is_loopback("127.0.0.1") and is_loopback("localhost") and is_loopback("::1")
+    assert not is_loopback("0.0.0.0") and not is_loopback("192.168.1.20")
+    assert resolve_token("127.0.0.1", None) is None
+    assert resolve_token("127.0.0.1", "given") == "given"
+    generated = resolve_token("0.0.0.0", None)
+    assert generated is not None and len(generated) >= 16
+    assert resolve_token("0.0.0.0", None) != generated
+
+
+def test_realtime_request_reports_what_it_got() -> None:
+    assert request_realtime(0) == "normal (not requested)"
+    got: list[str] = []
+    thread = threading.Thread(target=lambda: got.append(request_realtime(5)))
+    thread.start()
+    thread.join()
+    assert got and (got[0] == "SCHED_FIFO 5" or got[0] == "nice -10" or got[0].startswith("normal"))
+
+
+@pytest.mark.slow
+def test_followme_demo_serves_and_stops_cleanly_on_sigterm(tmp_path: Path) -> None:
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "followme", "demo", "--port", "0", "--sessions", str(tmp_path)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
+    try:
+        assert proc.stdout is not None
+        line = proc.stdout.readline()
+        assert line.startswith("followme UI: http://127.0.0.1:")
+        url = line.split(": ", 1)[1].strip()
+        phone = proc.stdout.readline()
+        assert "/teleop.html" in phone
+        with urllib.request.urlopen(url, timeout=10) as response:
+            assert response.status == 200
+        time.sleep(0.5)
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=10) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+
+
+@pytest.mark.slow
+def test_followme_run_refuses_a_serial_radio_with_exit_2(tmp_path: Path) -> None:
+    done = subprocess.run(
+        [sys.executable, "-m", "followme", "run", "--uwb", "/dev/ttyUSB0", "--port", "0"],
+        check=False,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert done.returncode == 2
+    assert "--uwb" in done.stderr and done.stdout == ""
+
+
+@pytest.mark.slow
+def test_followme_run_without_a_chair_records_nothing_moving(tmp_path: Path) -> None:
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "followme",
+            "run",
+            "--base",
+            "none",
+            "--port",
+            "0",
+            "--duration",
+            "2",
+            "--sessions",
+            str(tmp_path),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    out, err = proc.communicate(timeout=30)
+    assert proc.returncode == 0, err
+    assert out.startswith("followme UI: http://127.0.0.1:")
+    session = list(tmp_path.glob("*.mcap"))
+    assert session == []  # nothing was recorded: recording is the operator's choice
