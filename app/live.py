@@ -34,7 +34,7 @@ from pathlib import Path
 from app.clock import Clock, RealTimeClock
 from app.controllers.base import Controller
 from app.controllers.baseline import BaselineConfig, BaselineController
-from app.loop import ControlLoop, TickSink
+from app.loop import ControlLoop, LoopStats, TickSink
 from app.ports import Base, GroundTruthSource, UwbSource
 from app.recording import RecordingControl
 from app.safety import SafetyConfig, SafetyLayer
@@ -45,6 +45,8 @@ from recorder.model import Command, Mode
 
 log = logging.getLogger(__name__)
 
+LATENESS_WINDOW = 180_000
+"""Lateness samples a live loop keeps: the last hour (the rest of its statistics are counters)."""
 SWITCH_INTERVAL_S = 0.0005
 """The GIL switch interval while a live loop runs (Python's default: 0.005 s)."""
 
@@ -146,6 +148,7 @@ class LiveRuntime:
             safety=SafetyLayer(config.safety),
             mode=Mode.MANUAL,
         )
+        self.loop.stats = LoopStats(lateness_window=LATENESS_WINDOW)
         self.recording = RecordingControl(self.loop, config.sessions, self.session_metadata)
         self._thread: threading.Thread | None = None
         self._previous_switch = sys.getswitchinterval()

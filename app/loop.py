@@ -21,6 +21,7 @@ import logging
 import math
 import queue
 import threading
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Protocol
@@ -45,12 +46,21 @@ class TickSink(Protocol):
 
 @dataclass
 class LoopStats:
-    """What a run did: tick count, lateness distribution, how often each safety flag was raised."""
+    """What a run did: tick count, lateness distribution, how often each safety flag was raised.
+
+    ``lateness_window`` bounds the lateness samples kept (the most recent ones): a live loop runs for
+    hours, and one float a tick would grow without end. ``None`` keeps every tick (a bounded run).
+    """
 
     ticks: int = 0
     skipped: int = 0
-    lateness_s: list[float] = field(default_factory=list)
+    lateness_window: int | None = None
+    lateness_s: deque[float] = field(default_factory=deque)
     _by_mask: dict[int, int] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.lateness_window is not None:
+            self.lateness_s = deque(self.lateness_s, maxlen=self.lateness_window)
 
     def record(self, tick: Tick, skipped: int) -> None:
         self.ticks += 1

@@ -12,8 +12,9 @@ Chromium (headless, software WebGL) driven by Playwright on the same 2-core mach
    client sending the same command message, i.e. the floor set by the loop's 20 ms tick grid.
    Target: p95 ≤ 30 ms.
 2. **Loop lateness at 50 Hz** with one browser showing the viser UI (scene at 25 Hz, status, plots),
-   the teleop panel driving and the session recording; peer: the same loop, recording, with no UI and
-   no browser. Target p99 ≤ 2 ms.
+   the teleop panel driving and the session recording; then the same with an LSTM-RA policy predicting
+   in shadow mode, whose step time is reported too (issue 3's target: p99 ≤ 0.5 ms while the loop,
+   recorder and UI run). Peer: the same loop, recording, with no UI and no browser. Target p99 ≤ 2 ms.
 3. **Memory** (``--memory-minutes``, 0 to skip): this process's resident size sampled every 30 s
    over a real-time session with the browser connected, driving on and off and recording. Target: no
    growth beyond 50 MB after the first minute.
@@ -35,8 +36,38 @@ import numpy as np
 
 from app.live import LiveConfig, LiveRuntime
 from app.ui.server import LiveUI, UiConfig
-from recorder.model import Tick
+from recorder.model import Mode, Observation, Tick
 from tests.browser import chromium
+
+
+class TimedPolicy:
+    """A controller wrapper that times each step (µs) on the loop thread."""
+
+    def __init__(self, inner: Any) -> None:
+        self.inner = inner
+        self.step_us: list[float] = []
+
+    def reset(self) -> None:
+        self.inner.reset()
+
+    def step(self, observation: Observation) -> Any:
+        start = time.perf_counter()
+        out = self.inner.step(observation)
+        self.step_us.append((time.perf_counter() - start) * 1e6)
+        return out
+
+
+def lstm_checkpoint(folder: Path) -> Path:
+    """A small LSTM-RA policy trained on 60 s of simulated demonstrations (2 epochs: timing only)."""
+    from app.simulate import SimulateConfig, run_simulation
+    from trainer.checkpoint import save_checkpoint
+    from trainer.config import TrainConfig
+    from trainer.train import train
+
+    demo = folder / "demo.mcap"
+    run_simulation(SimulateConfig(out=demo, scenario="random", controller="expert", duration_s=60, seed=0))
+    result = train([demo], TrainConfig(model="lstm", inputs="RA", epochs=2))
+    return save_checkpoint(result, folder / "lstm")
 
 
 class ForwardWatch:
@@ -155,14 +186,24 @@ def bench_latency(browser: Any, sessions: Path, presses: int) -> None:
     print(f"| teleop panel inside the viser UI | {_stats(embedded)} |")
 
 
-def _lateness(seconds: float, sessions: Path, browser: Any | None) -> dict[str, float]:
+def _lateness(
+    seconds: float, sessions: Path, browser: Any | None, policy: Path | None = None
+) -> dict[str, float]:
     runtime = LiveRuntime(LiveConfig(sessions=sessions, scenario="random"))
     ui = LiveUI(runtime, UiConfig(port=0)) if browser is not None else None
     if ui is not None:
         ui.start()
     runtime.start()
     page = None
+    timed: TimedPolicy | None = None
     try:
+        if policy is not None:
+            from trainer.policy import PolicyController
+
+            timed = TimedPolicy(PolicyController.load(policy))
+            runtime.loop.set_policy(timed)
+            _wait(lambda: runtime.has_policy, 2.0)
+            runtime.request_mode(Mode.SHADOW)
         runtime.recording.start("bench-lateness")
         if ui is not None and browser is not None:
             page = browser.new_page(viewport={"width": 1280, "height": 900})
@@ -172,6 +213,8 @@ def _lateness(seconds: float, sessions: Path, browser: Any | None) -> dict[str, 
             frame.locator("#readout").click()
             page.keyboard.down("w")
         runtime.loop.stats.lateness_s.clear()
+        if timed is not None:
+            timed.step_us.clear()
         cpu0, wall0 = time.process_time(), time.perf_counter()
         time.sleep(seconds)
         cpu = (time.process_time() - cpu0) / (time.perf_counter() - wall0)
@@ -184,7 +227,10 @@ def _lateness(seconds: float, sessions: Path, browser: Any | None) -> dict[str, 
         if ui is not None:
             ui.close()
         runtime.close()
+    steps = np.asarray(timed.step_us) if timed is not None and timed.step_us else np.asarray([np.nan])
     return {
+        "step_p50_us": float(np.percentile(steps, 50)),
+        "step_p99_us": float(np.percentile(steps, 99)),
         "p50": float(np.percentile(late, 50)),
         "p99": float(np.percentile(late, 99)),
         "max": float(late.max()),
@@ -198,15 +244,22 @@ def bench_lateness(browser: Any, sessions: Path, seconds: float) -> None:
     print(f"\n## Loop lateness at 50 Hz, recording, {seconds:.0f} s each (ms)\n")
     print("| setup | p50 | p99 | max | ticks | skipped | server CPU % of a core |")
     print("|---|---|---|---|---|---|---|")
+    policy = lstm_checkpoint(sessions)
     rows = [
         ("peer: loop + recorder, no UI, no browser", _lateness(seconds, sessions, None)),
         ("viser UI + browser driving + recording", _lateness(seconds, sessions, browser)),
+        ("… + LSTM-RA policy in shadow mode", _lateness(seconds, sessions, browser, policy)),
     ]
     for name, r in rows:
         print(
             f"| {name} | {r['p50']:.3f} | {r['p99']:.3f} | {r['max']:.2f} | {r['ticks']:.0f} | "
             f"{r['skipped']:.0f} | {r['cpu']:.1f} |"
         )
+    r = rows[-1][1]
+    print(
+        f"\nLSTM-RA policy step on the loop thread, UI + browser + recording: "
+        f"p50 {r['step_p50_us']:.0f} µs, p99 {r['step_p99_us']:.0f} µs (target p99 ≤ 500 µs)"
+    )
 
 
 def bench_memory(browser: Any, sessions: Path, minutes: float) -> None:
