@@ -184,3 +184,51 @@ def test_page_screenshot_shows_the_ui_in_use(browser: Any, tmp_path: Path) -> No
         page.keyboard.up("w")
         page.close()
     assert shot.stat().st_size > 20_000  # a rendered page, not a blank one
+
+
+def test_touch_joystick_on_a_phone_drives_and_lifting_stops(browser: Any, tmp_path: Path) -> None:
+    with live_chair(tmp_path) as ui:
+        context = browser.new_context(viewport={"width": 390, "height": 844}, has_touch=True, is_mobile=True)
+        page = context.new_page()
+        page.goto(ui.gateway.url("/teleop.html") + "?name=phone")
+        page.locator("#status").filter(has_text="connected").wait_for(timeout=10_000)
+        box = page.locator("#joystick").bounding_box()
+        cx, cy = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+        page.mouse.move(cx, cy)
+        page.mouse.down()
+        page.mouse.move(cx - 20, cy - 70, steps=5)  # up and a little left: forward, turning left
+        assert wait_until(lambda: _applied_v(ui) > 0.3, 3.0)
+        tick = ui.runtime.loop.last_tick
+        assert tick is not None and tick.human is not None and tick.human.omega > 0
+        page.mouse.up()
+        lifted = time.monotonic()
+        assert wait_until(lambda: _applied_v(ui) == 0.0, 1.0, 0.002)
+        assert time.monotonic() - lifted < 0.25
+        context.close()
+
+
+FAKE_GAMEPAD = """
+window.__pad = { id: "test pad (STANDARD GAMEPAD)", axes: [0, 0, 0, 0],
+  buttons: Array.from({ length: 17 }, () => ({ pressed: false, value: 0 })) };
+navigator.getGamepads = () => [window.__pad];
+"""
+
+
+def test_gamepad_drives_only_while_the_deadman_is_held(browser: Any, tmp_path: Path) -> None:
+    # Headless Chromium has no gamepads: the page's own Gamepad API call returns a scripted pad.
+    with live_chair(tmp_path) as ui:
+        page = browser.new_page()
+        page.add_init_script(FAKE_GAMEPAD)
+        page.goto(ui.gateway.url("/teleop.html") + "?name=pad")
+        page.locator("#status").filter(has_text="connected").wait_for(timeout=10_000)
+        page.evaluate("window.__pad.axes[1] = -0.9")  # stick forward, deadman not held
+        time.sleep(0.4)
+        assert _applied_v(ui) == 0.0
+        page.evaluate("window.__pad.buttons[5].pressed = true")  # hold RB
+        assert wait_until(lambda: _applied_v(ui) > 0.3, 3.0)
+        page.locator("#gamepad").filter(has_text="deadman held").wait_for(timeout=5_000)
+        page.evaluate("window.__pad.buttons[5].pressed = false")
+        released = time.monotonic()
+        assert wait_until(lambda: _applied_v(ui) == 0.0, 1.0, 0.002)
+        assert time.monotonic() - released < 0.25
+        page.close()
