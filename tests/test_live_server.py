@@ -254,3 +254,10 @@ def test_mode_requests_need_a_policy(tmp_path: Path) -> None:
             ui.runtime.request_mode(Mode.AUTONOMOUS)
         ui.runtime.request_mode(Mode.BASELINE)
         assert wait_until(lambda: ui.runtime.loop.mode is Mode.BASELINE)
+
+
+def test_a_malformed_cookie_is_no_token_not_a_crash(tmp_path: Path) -> None:
+    with live_chair(tmp_path, token="tok-123") as ui:
+        base = f"http://127.0.0.1:{ui.gateway.port}"
+        assert _get(base + "/", {"Cookie": 'followme_token="unterminated; ;;=='})[0] == 403
+        assert _get(base + "/", {"Cookie": "other=1; followme_token=tok-123"})[0] == 200

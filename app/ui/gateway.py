@@ -27,7 +27,7 @@ import json
 import logging
 import threading
 from collections.abc import Callable
-from http.cookies import SimpleCookie
+from http.cookies import CookieError, SimpleCookie
 from pathlib import Path
 from typing import Any
 from urllib.parse import parse_qs, urlsplit
@@ -166,7 +166,9 @@ class Gateway:
         query = parse_qs(urlsplit(request.path).query).get("token", [""])[0]
         if query and hmac.compare_digest(query, self.token):
             return True, True
-        cookie = SimpleCookie(request.headers.get("Cookie", ""))
+        cookie: SimpleCookie = SimpleCookie()
+        with contextlib.suppress(CookieError):  # a malformed cookie header is no token, not a crash
+            cookie.load(request.headers.get("Cookie", ""))
         value = cookie[TOKEN_COOKIE].value if TOKEN_COOKIE in cookie else ""
         return bool(value) and hmac.compare_digest(value, self.token), False
 

@@ -35,6 +35,9 @@ def _age(age_s: float) -> str:
 
 def status_markdown(runtime: LiveRuntime, state: LiveState) -> str:
     tick = state.tick
+    if runtime.error is not None:
+        error = f"{type(runtime.error).__name__}: {runtime.error}"
+        return f"**The control loop stopped:** {error}. The chair was told to stop."
     if tick is None:
         return "Waiting for the first tick…"
     rates = state.radio_rates_hz()
