@@ -32,7 +32,7 @@ from app.cli_common import (
     positive_int,
 )
 from app.cli_experiments import add_parsers as add_experiment_parsers
-from app.cli_experiments import cmd_evaluate, cmd_table1, cmd_table2
+from app.cli_experiments import cmd_evaluate, cmd_shadow, cmd_table1, cmd_table2
 from app.cli_live import add_parsers as add_live_parsers
 from app.cli_live import cmd_live
 
@@ -240,6 +240,7 @@ _COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
     "table1": cmd_table1,
     "evaluate": cmd_evaluate,
     "table2": cmd_table2,
+    "shadow": cmd_shadow,
     "demo": cmd_live,
     "run": cmd_live,
 }

@@ -85,6 +85,20 @@ def add_parsers(sub: Any) -> None:
     ev.add_argument("--overwrite", action="store_true", help="replace runs already in DIR")
     add_json(ev)
 
+    sh = sub.add_parser(
+        "shadow",
+        help="compare a policy with the human on a recorded session, as shadow mode does live",
+        description="Replay the policy over the session's shadow ticks (or, in a session without any, "
+        "over every tick, compared where the human drove) and report the shadow-mode figures: MAE of v and "
+        "omega, agreement rate, would-have-intervened events.",
+    )
+    sh.add_argument("session", type=Path, metavar="SESSION.mcap")
+    sh.add_argument("--policy", type=Path, required=True, metavar="CKPT")
+    sh.add_argument("--v-tolerance", type=positive_float, default=0.15, metavar="M/S")
+    sh.add_argument("--omega-tolerance", type=positive_float, default=0.25, metavar="RAD/S")
+    sh.add_argument("--intervene-ticks", type=positive_int, default=25, metavar="N")
+    add_json(sh)
+
     t2 = sub.add_parser(
         "table2",
         help="reproduce the paper's Table II (closed loop) in the simulator",
@@ -115,6 +129,34 @@ def _step_bar(total: int, unit: str) -> Iterator[Callable[[str], None]]:
             bar.update(1)
 
         yield step
+
+
+def cmd_shadow(args: argparse.Namespace) -> int:
+    from app.evaluation.shadow import ShadowConfig, shadow_session
+    from recorder.reader import read_session
+    from trainer.policy import PolicyController
+
+    config = ShadowConfig(
+        v_tolerance=args.v_tolerance,
+        omega_tolerance=args.omega_tolerance,
+        intervene_ticks=args.intervene_ticks,
+    )
+    policy = PolicyController.load(args.policy)
+    arrays = read_session(args.session)
+    metrics = shadow_session(arrays, policy, config)
+    payload = {"session": str(args.session), "policy": str(args.policy), **metrics.as_dict()}
+    if metrics.compared == 0:
+        text = f"{args.session}: no tick where the human drove with a fresh command: nothing to compare"
+    else:
+        text = (
+            f"{args.session} vs {args.policy}: {metrics.compared} ticks compared\n"
+            f"  MAE v {metrics.mae_v:.3f} m/s, MAE omega {metrics.mae_omega:.3f} rad/s, "
+            f"agreement {metrics.agreement:.1%}\n"
+            f"  would have intervened {metrics.would_intervene} times"
+            + "".join(f"\n    tick {e.index}: {e.ticks} ticks" for e in metrics.events[:10])
+        )
+    emit(args, payload, text)
+    return EXIT_OK
 
 
 def cmd_table1(args: argparse.Namespace) -> int:

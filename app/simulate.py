@@ -4,7 +4,9 @@ Wires one :class:`~app.sim.world.SimWorld` into the real loop (the same loop, sa
 recorder that drive a real chair) and records every tick. With ``controller="expert"`` the synthetic
 demonstrator plays the human in ``manual`` mode, so the session is a demonstration; with
 ``"baseline"`` the hand-tuned controller drives in ``baseline`` mode; with ``"policy"`` a learned policy
-(``SimulateConfig.policy``) drives in ``autonomous`` mode, with no operator to take over.
+(``SimulateConfig.policy``) drives in ``autonomous`` mode, with no operator to take over; with
+``"shadow"`` the demonstrator drives as the human in ``shadow`` mode while the policy predicts beside
+it (what an operator sees in shadow mode, with the simulator's demonstrator as the operator).
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ from __future__ import annotations
 import json
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -21,7 +24,7 @@ import numpy as np
 from app.clock import Clock, RealTimeClock, SimulatedClock
 from app.controllers.base import Controller
 from app.controllers.baseline import BaselineConfig, BaselineController
-from app.loop import ControlLoop
+from app.loop import ControlLoop, TickSink
 from app.operators import ScriptedOperator
 from app.safety import SafetyConfig, SafetyLayer
 from app.sim.demonstrator import Demonstrator, DemonstratorConfig
@@ -31,7 +34,7 @@ from app.sim.world import SimBase, SimConfig, SimUwbSource, SimWorld
 from recorder.model import Mode, Tick
 from recorder.writer import SessionWriter
 
-ControllerName = Literal["expert", "baseline", "policy"]
+ControllerName = Literal["expert", "baseline", "policy", "shadow"]
 
 
 @dataclass(frozen=True)
@@ -52,7 +55,7 @@ class SimulateConfig:
     baseline: BaselineConfig = field(default_factory=BaselineConfig)
     demonstrator: DemonstratorConfig = field(default_factory=DemonstratorConfig)
     policy: Controller | None = None
-    """The learned policy that drives when ``controller == "policy"``."""
+    """The learned policy that drives when ``controller == "policy"`` (predicts, with ``"shadow"``)."""
     policy_name: str = ""
     """What the session's metadata names the policy (its checkpoint path, say)."""
     disturbance: DisturbanceConfig | None = None
@@ -146,16 +149,21 @@ def session_metadata(config: SimulateConfig, sim: SimConfig, duration_s: float) 
         "safety": json.dumps(asdict(config.safety)),
         "baseline_gains": json.dumps(asdict(config.baseline)),
         "demonstrator": json.dumps(asdict(config.demonstrator)),
-        **({"policy": config.policy_name} if config.controller == "policy" else {}),
+        **({"policy": config.policy_name} if config.controller in ("policy", "shadow") else {}),
         **({"disturbance": json.dumps(asdict(config.disturbance))} if config.disturbance else {}),
     }
 
 
-_MODES = {"expert": Mode.MANUAL, "baseline": Mode.BASELINE, "policy": Mode.AUTONOMOUS}
+_MODES = {"expert": Mode.MANUAL, "baseline": Mode.BASELINE, "policy": Mode.AUTONOMOUS, "shadow": Mode.SHADOW}
 
 
-def run_simulation(config: SimulateConfig, progress: bool = False) -> SimulationResult:
-    """Run and record one simulated session. Raises ``ValueError`` for a bad scenario or duration."""
+def run_simulation(
+    config: SimulateConfig, progress: bool = False, sinks: Sequence[TickSink] = ()
+) -> SimulationResult:
+    """Run and record one simulated session. Raises ``ValueError`` for a bad scenario or duration.
+
+    ``sinks`` get every tick too (a live shadow tracker, say), after the recorder.
+    """
     sim_config = config.sim or SimConfig(
         scenario=config.scenario, seed=config.seed, duration_s=config.duration_s
     )
@@ -167,8 +175,10 @@ def run_simulation(config: SimulateConfig, progress: bool = False) -> Simulation
     clock: Clock = RealTimeClock() if config.realtime else SimulatedClock()
     human: ScriptedOperator | None = None
     baseline: BaselineController | None = None
-    if config.controller == "expert":
+    if config.controller in ("expert", "shadow"):
         human = ScriptedOperator(Demonstrator(config.demonstrator, sim_config.radios))
+        if config.controller == "shadow" and config.policy is None:
+            raise ValueError('controller "shadow" needs SimulateConfig.policy')
     elif config.controller == "baseline":
         baseline = BaselineController(config.baseline)
     elif config.controller == "policy":
@@ -197,6 +207,8 @@ def run_simulation(config: SimulateConfig, progress: bool = False) -> Simulation
     writer = SessionWriter(config.out, session_metadata(config, sim_config, duration_s))
     loop.add_sink_now(writer)
     loop.add_sink_now(tracker)
+    for sink in sinks:
+        loop.add_sink_now(sink)
     bar = _TickProgress(duration_s) if progress else None
     started = time.perf_counter()
     interrupted = False
