@@ -30,6 +30,7 @@ from app.safety import SafetyConfig, SafetyLayer
 from app.sim.demonstrator import Demonstrator, DemonstratorConfig
 from app.sim.disturbance import DisturbanceConfig, DisturbedBase
 from app.sim.seeding import Stream, stream_rng
+from app.sim.takeover import TakeoverConfig, TakeoverSupervisor
 from app.sim.world import SimBase, SimConfig, SimUwbSource, SimWorld
 from recorder.model import Mode, Tick
 from recorder.writer import SessionWriter
@@ -60,6 +61,9 @@ class SimulateConfig:
     """What the session's metadata names the policy (its checkpoint path, say)."""
     disturbance: DisturbanceConfig | None = None
     """Perturb what the chair executes (DART-style demonstrations, :mod:`app.sim.disturbance`)."""
+    takeover: TakeoverConfig | None = None
+    """With ``controller="policy"``: the demonstrator supervises and takes over when the policy errs
+    (:mod:`app.sim.takeover`), so the session records interventions (a DAgger round)."""
 
 
 class _DistanceTracker:
@@ -151,6 +155,7 @@ def session_metadata(config: SimulateConfig, sim: SimConfig, duration_s: float) 
         "demonstrator": json.dumps(asdict(config.demonstrator)),
         **({"policy": config.policy_name} if config.controller in ("policy", "shadow") else {}),
         **({"disturbance": json.dumps(asdict(config.disturbance))} if config.disturbance else {}),
+        **({"takeover": json.dumps(asdict(config.takeover))} if config.takeover else {}),
     }
 
 
@@ -174,6 +179,7 @@ def run_simulation(
 
     clock: Clock = RealTimeClock() if config.realtime else SimulatedClock()
     human: ScriptedOperator | None = None
+    supervisor: TakeoverSupervisor | None = None
     baseline: BaselineController | None = None
     if config.controller in ("expert", "shadow"):
         human = ScriptedOperator(Demonstrator(config.demonstrator, sim_config.radios))
@@ -185,6 +191,10 @@ def run_simulation(
         if config.policy is None:
             raise ValueError('controller "policy" needs SimulateConfig.policy')
         config.policy.reset()
+        if config.takeover is not None:
+            supervisor = TakeoverSupervisor(
+                Demonstrator(config.demonstrator, sim_config.radios), world, config.takeover
+            )
     else:
         raise ValueError(f"unknown controller {config.controller!r}; expected expert, baseline or policy")
     loop = ControlLoop(
@@ -195,7 +205,7 @@ def run_simulation(
             if config.disturbance is not None
             else SimBase(world)
         ),
-        human=human,
+        human=human if supervisor is None else supervisor,
         policy=config.policy,
         baseline=baseline,
         ground_truth=world,
@@ -203,6 +213,8 @@ def run_simulation(
         mode=_MODES[config.controller],
     )
 
+    if supervisor is not None:
+        supervisor.bind(loop.request_resume)
     tracker = _DistanceTracker()
     writer = SessionWriter(config.out, session_metadata(config, sim_config, duration_s))
     loop.add_sink_now(writer)

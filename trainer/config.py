@@ -39,6 +39,7 @@ from trainer.policies import (
     check_model,
     model_config_from_dict,
 )
+from trainer.weighting import SiriusConfig, WeightingName, check_weighting
 
 PresetName = Literal["default", "paper"]
 PRESETS: tuple[PresetName, ...] = get_args(PresetName)
@@ -120,7 +121,10 @@ class TrainConfig:
     mirror: bool | None = None
     """Left-right mirrored copies of the training pairs; ``None``: the preset's (default on, paper off)."""
     intervention_weight: float = 1.0
-    """Weight of intervention pairs relative to the others (> 1: intervention-weighted retraining)."""
+    """A further factor on intervention pairs, on top of ``weighting``."""
+    weighting: WeightingName = "none"
+    """How demonstrations, interventions and the policy's ticks are weighted (:mod:`trainer.weighting`)."""
+    sirius: SiriusConfig = field(default_factory=SiriusConfig)
     max_uwb_age_s: float = DEFAULT_MAX_UWB_AGE_S
     max_human_age_s: float = 0.25
     max_hold_s: float = 0.3
@@ -146,6 +150,7 @@ class TrainConfig:
             raise ValueError(f"window must be >= 1, got {self.window}")
         if self.epochs is not None and self.epochs < 1:
             raise ValueError(f"epochs must be >= 1, got {self.epochs}")
+        check_weighting(self.weighting)
         if not (math.isfinite(self.intervention_weight) and self.intervention_weight >= 0):
             raise ValueError(f"intervention_weight must be >= 0, got {self.intervention_weight}")
 
@@ -182,6 +187,7 @@ class TrainConfig:
             max_human_age_s=r.max_human_age_s,
             max_hold_s=r.max_hold_s,
             gap_factor=r.gap_factor,
+            policy_pairs=r.weighting == "sirius",
         )
 
     def as_dict(self) -> dict[str, Any]:
@@ -206,6 +212,8 @@ class TrainConfig:
             if extra:
                 raise ValueError(f"unknown OptimConfig keys: {', '.join(extra)}")
             values["optim"] = OptimConfig(**values["optim"])
+        if isinstance(values.get("sirius"), Mapping):
+            values["sirius"] = SiriusConfig(**values["sirius"])
         values["model"] = model
         return cls(**values)
 

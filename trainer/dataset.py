@@ -1,13 +1,11 @@
 """From session files to (observation window, human command) pairs.
 
 Which ticks become pairs
-    The ticks on which a human drove: every ``manual`` and ``shadow`` tick, and the intervention ticks
-    of ``autonomous`` and ``baseline`` (the operator took over: a correction, HG-DAgger style). The
-    tick must carry an operator command that is finite and fresh (no older than ``max_human_age_s``,
-    the loop's watchdog: an older command is what the operator did *before*, not a reaction to this
-    observation), and its observation must be usable (:mod:`trainer.features`). Every other tick is
-    left out, and each left-out tick is counted under exactly one reason (:class:`SessionReport`), so
-    ``ticks == pairs + sum(dropped)``.
+    The ticks on which a human drove (every ``manual`` and ``shadow`` tick, and the interventions of
+    ``autonomous`` and ``baseline``), with a finite, fresh operator command, and, with
+    ``policy_pairs``, the policy's own autonomous ticks (:mod:`trainer.pairs`); and the observation
+    must be usable (:mod:`trainer.features`). Every other tick is left out, and each left-out tick is
+    counted under exactly one reason (:class:`SessionReport`), so ``ticks == pairs + sum(dropped)``.
 
 Segments and windows
     A model sees a *window*: the feature vectors of the last ``window`` ticks up to and including the
@@ -46,7 +44,7 @@ import numpy.typing as npt
 
 from recorder.arrays import SessionArrays
 from recorder.errors import SessionError
-from recorder.model import TICK_PERIOD_S, Mode
+from recorder.model import TICK_PERIOD_S
 from recorder.reader import read_session
 from trainer.errors import DatasetError
 from trainer.features import (
@@ -62,15 +60,13 @@ from trainer.features import (
     usable_mask,
     uses_angles,
 )
+from trainer.pairs import PAIR_REASONS, pair_candidates
 from trainer.segments import continuity_breaks, segment_features
 
 F32 = npt.NDArray[np.float32]
 F64 = npt.NDArray[np.float64]
 I64 = npt.NDArray[np.int64]
 BoolArray = npt.NDArray[np.bool_]
-
-PAIR_REASONS = ("not_human_driven", "no_human_command", "stale_human_command", "nonfinite_command")
-"""Why a tick is not a pair although its observation may be fine, checked before :data:`DROP_REASONS`."""
 
 
 @dataclass(frozen=True)
@@ -85,6 +81,8 @@ class DatasetConfig:
     max_hold_s: float = 0.3
     """Longest run of unusable observations held over inside a segment (the policy holds as long)."""
     gap_factor: float = 1.5
+    policy_pairs: bool = False
+    """Also the policy's own autonomous ticks, labelled with its command (Sirius-style retraining)."""
 
     def __post_init__(self) -> None:
         check_input_set(self.inputs)
@@ -160,6 +158,10 @@ class SessionData:
     stamp_ns: I64
     intervention: BoolArray
     mode: npt.NDArray[np.int8]
+    source: npt.NDArray[np.int8]
+    """Per pair: ``trainer.pairs.DEMO``, ``INTERVENTION`` or ``POLICY``."""
+    until_intervention_s: F64
+    """Per pair: seconds until the next takeover in the same autonomous run (inf: none)."""
     distance: F64
     """``(r1 + r2) / 2`` of each pair: the demonstrated following distance."""
     true_distance: F64
@@ -180,12 +182,20 @@ class Dataset:
     target: F32
     t: F64
     intervention: BoolArray
+    source: npt.NDArray[np.int8] = field(default_factory=lambda: np.empty(0, np.int8))
+    """Per pair: ``trainer.pairs.DEMO``, ``INTERVENTION`` or ``POLICY``."""
+    until_intervention_s: F64 = field(default_factory=lambda: np.empty(0))
     weight: F64 = field(default_factory=lambda: np.empty(0))
     """Per pair, default 1. A weight scales the pair's squared error; 0 leaves it out entirely."""
 
     def __post_init__(self) -> None:
-        if len(self.weight) == 0 and len(self.row):
-            self.weight = np.ones(len(self.row))
+        n = len(self.row)
+        if len(self.weight) == 0 and n:
+            self.weight = np.ones(n)
+        if len(self.source) == 0 and n:
+            self.source = np.where(self.intervention, 1, 0).astype(np.int8)
+        if len(self.until_intervention_s) == 0 and n:
+            self.until_intervention_s = np.full(n, np.inf)
 
     def __len__(self) -> int:
         return int(self.row.shape[0])
@@ -228,6 +238,8 @@ class Dataset:
             target=self.target[ix],
             t=self.t[ix],
             intervention=self.intervention[ix],
+            source=self.source[ix],
+            until_intervention_s=self.until_intervention_s[ix],
             weight=self.weight[ix],
         )
 
@@ -297,20 +309,10 @@ def session_data(arrays: SessionArrays, config: DatasetConfig) -> SessionData:
     breaks = continuity_breaks(arrays.stamp_ns, arrays.index, config.gap_factor)
     features, segment_start = segment_features(usable, breaks, raw, config.hold_ticks)
 
-    mode = arrays.mode
-    human_driven = np.isin(mode, (Mode.MANUAL, Mode.SHADOW)) | (
-        np.isin(mode, (Mode.AUTONOMOUS, Mode.BASELINE)) & arrays.intervention
-    )
-    with np.errstate(invalid="ignore"):
-        fresh = np.isfinite(arrays.human_age) & (arrays.human_age <= config.max_human_age_s)
-    finite = np.isfinite(arrays.human).all(axis=1)
-    checks = (~human_driven, ~arrays.human_valid, ~fresh, ~finite)
+    pairs = pair_candidates(arrays, config.max_human_age_s, config.policy_pairs)
     counts = dict.fromkeys((*PAIR_REASONS, *DROP_REASONS), 0)
-    left = np.ones(n, dtype=bool)
-    for reason, bad in zip(PAIR_REASONS, checks, strict=True):
-        hit = left & bad
-        counts[reason] = int(hit.sum())
-        left &= ~hit
+    counts.update(pairs.counts)
+    left = pairs.candidate
     for i in np.flatnonzero(left & ~usable):
         counts[reasons[i]] += 1
     rows = np.flatnonzero(left & usable).astype(np.int64)
@@ -337,11 +339,13 @@ def session_data(arrays: SessionArrays, config: DatasetConfig) -> SessionData:
         features=features,
         segment_start=segment_start,
         rows=rows,
-        target=arrays.human[rows].astype(np.float32),
+        target=pairs.label[rows],
         t=arrays.t[rows].astype(np.float64),
         stamp_ns=arrays.stamp_ns[rows],
         intervention=arrays.intervention[rows].copy(),
         mode=arrays.mode[rows].copy(),
+        source=pairs.source[rows].copy(),
+        until_intervention_s=pairs.until_intervention_s[rows].copy(),
         distance=distance,
         true_distance=true_distance,
         report=report,
@@ -379,6 +383,8 @@ def dataset_from_sessions(data: list[SessionData], config: DatasetConfig) -> Dat
         target=np.concatenate([d.target for d in data]),
         t=np.concatenate([d.t for d in data]),
         intervention=np.concatenate([d.intervention for d in data]),
+        source=np.concatenate([d.source for d in data]),
+        until_intervention_s=np.concatenate([d.until_intervention_s for d in data]),
         weight=np.ones(total),
     )
 

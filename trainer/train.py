@@ -3,8 +3,9 @@
 The steps, each in its own module:
 
 1. pairs and windows from the sessions (:mod:`trainer.dataset`);
-2. pair weights: ``dataset.weight`` (1 by default) times ``intervention_weight`` on intervention pairs;
-   a pair of weight 0 is left out before anything else, so weighting it 0 equals deleting it;
+2. pair weights: ``dataset.weight`` (1 by default) times the ``weighting``'s (none / IWR / Sirius,
+   :mod:`trainer.weighting`) times ``intervention_weight`` on intervention pairs; a pair of weight 0
+   is left out before anything else, so weighting it 0 equals deleting it;
 3. the chronological split with its gap (:mod:`trainer.split`), then the validation part for early
    stopping cut from the end of the training time the same way (torch models with ``patience``);
 4. left-right mirroring of the part that is fitted (never of validation or test pairs);
@@ -39,6 +40,7 @@ from trainer.normalization import Normalization
 from trainer.policies.base import Tensors
 from trainer.progress import Progress, ProgressCallback
 from trainer.split import Split, chronological_split, random_split
+from trainer.weighting import pair_weights
 
 
 @dataclass(eq=False)
@@ -175,8 +177,10 @@ def train_on(
     if dataset.config != wanted:
         raise ValueError(f"the dataset was built with {dataset.config}, but the config needs {wanted}")
     assert cfg.optim is not None and cfg.svm is not None and cfg.window is not None
-    weights = np.asarray(dataset.weight, dtype=np.float64) * np.where(
-        dataset.intervention, cfg.intervention_weight, 1.0
+    weights = (
+        np.asarray(dataset.weight, dtype=np.float64)
+        * pair_weights(dataset, cfg.weighting, cfg.sirius)
+        * np.where(dataset.intervention, cfg.intervention_weight, 1.0)
     )
     if (weights < 0).any() or not np.isfinite(weights).all():
         raise ValueError("pair weights must be finite and >= 0")
