@@ -32,7 +32,7 @@ from app.cli_common import (
     positive_int,
 )
 from app.cli_experiments import add_parsers as add_experiment_parsers
-from app.cli_experiments import cmd_evaluate, cmd_shadow, cmd_table1, cmd_table2
+from app.cli_experiments import cmd_dagger, cmd_evaluate, cmd_shadow, cmd_table1, cmd_table2
 from app.cli_live import add_parsers as add_live_parsers
 from app.cli_live import cmd_live
 
@@ -109,6 +109,13 @@ def _build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--epochs", type=positive_int, default=None, help="cap on epochs (torch models)")
     tr.add_argument("--seed", type=non_negative_int, default=0)
     tr.add_argument("--window", type=positive_int, default=None, help="ticks per window (LSTM: 100)")
+    tr.add_argument(
+        "--weighting",
+        choices=["none", "iwr", "sirius"],
+        default="none",
+        help="retraining on interventions: iwr weighs them as much as all demonstrations; sirius also "
+        "learns from the policy's own ticks, down-weighting those that led to a takeover",
+    )
     tr.add_argument("--overwrite", action="store_true", help="replace CKPT if it exists")
     add_json(tr)
 
@@ -208,6 +215,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
             seed=args.seed,
             epochs=args.epochs,
             window=args.window,
+            weighting=args.weighting,
         )
     except ValueError as exc:
         raise BadInputError(str(exc)) from exc
@@ -241,6 +249,7 @@ _COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
     "evaluate": cmd_evaluate,
     "table2": cmd_table2,
     "shadow": cmd_shadow,
+    "dagger": cmd_dagger,
     "demo": cmd_live,
     "run": cmd_live,
 }

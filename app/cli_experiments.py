@@ -99,6 +99,20 @@ def add_parsers(sub: Any) -> None:
     sh.add_argument("--intervene-ticks", type=positive_int, default=25, metavar="N")
     add_json(sh)
 
+    dg = sub.add_parser(
+        "dagger",
+        help="measure one DAgger round in the simulator, per weighting (none / IWR / Sirius)",
+        description="Train a weak LSTM-RA on a short demonstration, let it drive with the simulated "
+        "operator taking over when it errs, retrain with each weighting, and evaluate all on the paper's "
+        "experiments; writes DIR/dagger.md and dagger.json.",
+    )
+    dg.add_argument("--out", type=Path, required=True, metavar="DIR")
+    dg.add_argument("--demo-seconds", type=positive_float, default=30.0)
+    dg.add_argument("--round-seconds", type=positive_float, default=120.0)
+    dg.add_argument("--seeds", type=seed_list, default=(0, 1, 2), metavar="0,1,2")
+    dg.add_argument("--epochs", type=positive_int, default=None, help="cap on epochs (quick looks)")
+    add_json(dg)
+
     t2 = sub.add_parser(
         "table2",
         help="reproduce the paper's Table II (closed loop) in the simulator",
@@ -156,6 +170,23 @@ def cmd_shadow(args: argparse.Namespace) -> int:
             + "".join(f"\n    tick {e.index}: {e.ticks} ticks" for e in metrics.events[:10])
         )
     emit(args, payload, text)
+    return EXIT_OK
+
+
+def cmd_dagger(args: argparse.Namespace) -> int:
+    from app.experiments.dagger import DaggerConfig, format_dagger, run_dagger
+
+    config = DaggerConfig(
+        out=args.out,
+        demo_s=args.demo_seconds,
+        round_s=args.round_seconds,
+        seeds=args.seeds,
+        epochs=args.epochs,
+    )
+    steps = 2 + len(config.round_seeds) + len(config.weightings)
+    with _step_bar(steps, "step") as step:
+        report = run_dagger(config, on_step=step)
+    emit(args, report, format_dagger(report) + f"\nwrote {args.out / 'dagger.md'} and dagger.json")
     return EXIT_OK
 
 
