@@ -109,3 +109,27 @@ def test_an_unknown_weighting_is_refused() -> None:
         check_weighting("dagger")
     with pytest.raises(ValueError, match="unknown weighting"):
         TrainConfig(weighting="more")  # type: ignore[arg-type]
+
+
+@pytest.mark.slow
+def test_dagger_experiment_writes_its_table(tmp_path: Path) -> None:
+    from app.experiments.dagger import DaggerConfig, run_dagger
+
+    config = DaggerConfig(
+        out=tmp_path,
+        demo_s=12.0,
+        round_s=15.0,
+        round_seeds=(11,),
+        seeds=(0,),
+        experiments=("line",),
+        epochs=1,
+    )
+    report = run_dagger(config)
+    expected = ["weak (12 s of demos)", *(f"+1 round, {w}" for w in ("none", "iwr", "sirius"))]
+    assert list(report["rows"]) == expected
+    for figures in report["rows"].values():
+        assert np.isfinite(figures["line"]["angle_mae_deg"])
+    assert report["rounds"][0]["ticks"] == 750
+    table = (tmp_path / "dagger.md").read_text()
+    assert "| +1 round, sirius |" in table
+    assert (tmp_path / "policies" / "dagger-iwr" / "checkpoint.json").exists()

@@ -134,7 +134,7 @@ def run_dagger(config: DaggerConfig, on_step: Callable[[str], None] | None = Non
         for w in config.weightings
     }
     step("retrained")
-    rows = {"weak (30 s of demos)": _evaluate(weak, "weak", target, config)}
+    rows = {f"weak ({config.demo_s:.0f} s of demos)": _evaluate(weak, "weak", target, config)}
     for weighting, checkpoint in retrained.items():
         rows[f"+1 round, {weighting}"] = _evaluate(checkpoint, f"dagger-{weighting}", target, config)
         step(f"evaluated {weighting}")
