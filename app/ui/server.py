@@ -15,7 +15,6 @@ import ipaddress
 import logging
 import secrets
 import threading
-import time
 from dataclasses import dataclass
 from typing import Any
 
@@ -27,6 +26,7 @@ from app.ui.recording import RecordingPanel
 from app.ui.scene import ScenePanel
 from app.ui.state import LiveState
 from app.ui.status import StatusPanel, flag_names
+from recorder.model import TICK_PERIOD_S
 
 log = logging.getLogger(__name__)
 
@@ -59,6 +59,7 @@ class UiConfig:
     token: str | None = None
     """Required off the loopback interface (generated there when not given)."""
     scene_hz: float = 25.0
+    """Scene updates per second (rounded to a whole number of loop ticks: 25 Hz = every 2nd tick)."""
 
 
 class LiveUI:
@@ -100,6 +101,8 @@ class LiveUI:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.frames = 0
+        self._every_status = max(1, round(self.config.scene_hz / 5))
+        self._every_plot = max(1, round(self.config.scene_hz / 4))
 
     @property
     def url(self) -> str:
@@ -131,31 +134,32 @@ class LiveUI:
         self.viser.stop()
 
     def _run(self) -> None:
-        period = 1.0 / self.config.scene_hz
-        every_status = max(1, round(self.config.scene_hz / 5))
-        every_plot = max(1, round(self.config.scene_hz / 4))
-        next_at = time.perf_counter()
+        # Phase-locked to the loop: a frame starts right after a tick, so its Python work (and the
+        # viser and gateway threads it wakes) is done long before the loop's next deadline, instead of
+        # holding the interpreter at the moment the loop thread wakes up.
+        ticks_per_frame = max(1, round(1.0 / (self.config.scene_hz * TICK_PERIOD_S)))
+        ticks = 0
         while not self._stop.is_set():
+            if not self.state.ticked.wait(0.1):
+                continue  # the loop is not running; nothing new to show
+            self.state.ticked.clear()
+            ticks += 1
+            if ticks % ticks_per_frame:
+                continue
             try:
                 # One batch per frame: viser wakes its event loop once, not once per property (which
                 # made its thread contend with the loop's for the interpreter 15 times a frame).
                 with self.viser.atomic():
                     self.scene.update()
-                    if self.frames % every_status == 0:
+                    if self.frames % self._every_status == 0:
                         self.status.update()
                         self.controls.update()
                         self.recording.update()
-                    if self.frames % every_plot == 0:
+                    if self.frames % self._every_plot == 0:
                         self.plots.update()
             except Exception:  # a UI hiccup must never take the chair's loop with it
                 log.exception("UI update failed")
             self.frames += 1
-            next_at += period
-            delay = next_at - time.perf_counter()
-            if delay > 0:
-                self._stop.wait(delay)
-            else:
-                next_at = time.perf_counter()
 
 
 __all__ = ["LiveUI", "UiConfig", "is_loopback", "resolve_token"]

@@ -87,6 +87,8 @@ class LiveState:
         self._trail_leader: deque[tuple[float, float]] = deque(maxlen=TRAIL_POINTS)
         self._trail_estimate: deque[tuple[float, float]] = deque(maxlen=TRAIL_POINTS)
         self.lateness_ms: deque[float] = deque(maxlen=250)
+        self.ticked = threading.Event()
+        """Set after every tick: the UI thread does its work right after a tick, when the loop sleeps."""
 
     # -- the loop thread --------------------------------------------------------------------------------
 
@@ -121,6 +123,7 @@ class LiveState:
                     self._radio_stamps[k] = reading.stamp_ns
                     self._radio_rates[k].hit(now)
             self._advance_pose(tick, t)
+        self.ticked.set()
 
     def _advance_pose(self, tick: Tick, t: float) -> None:
         dt = TICK_PERIOD_S if self._last_t is None else min(max(t - self._last_t, 0.0), 0.2)
