@@ -17,8 +17,9 @@ loop thread can wait several milliseconds for a core (the scheduler's wake-up gr
 loop thread asks for real-time scheduling (``SCHED_FIFO``, priority 10, the way ros2_control runs its
 control thread), and failing that a higher priority (nice -10), and runs as it is if neither is
 permitted (``docs/ui.md`` shows how to allow it). ``LiveRuntime.scheduling`` says what it got.
-Measured in ``bench/bench_live.py``: loop lateness p99 6.5 ms with a browser on the UI without it,
-1.8 ms with it.
+Together with the UI thread working right after each tick (``app.ui.server``), measured in
+``bench/bench_live.py``: loop lateness p99 with a browser driving on the UI 6.5 ms without any of
+this, 0.66 ms with it.
 """
 
 from __future__ import annotations
