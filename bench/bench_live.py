@@ -34,27 +34,11 @@ from typing import Any
 
 import numpy as np
 
+from app.evaluation.shadow import ShadowTracker, TimedController
 from app.live import LiveConfig, LiveRuntime
 from app.ui.server import LiveUI, UiConfig
-from recorder.model import Mode, Observation, Tick
+from recorder.model import TICK_PERIOD_S, Mode, Tick
 from tests.browser import chromium
-
-
-class TimedPolicy:
-    """A controller wrapper that times each step (µs) on the loop thread."""
-
-    def __init__(self, inner: Any) -> None:
-        self.inner = inner
-        self.step_us: list[float] = []
-
-    def reset(self) -> None:
-        self.inner.reset()
-
-    def step(self, observation: Observation) -> Any:
-        start = time.perf_counter()
-        out = self.inner.step(observation)
-        self.step_us.append((time.perf_counter() - start) * 1e6)
-        return out
 
 
 def lstm_checkpoint(folder: Path) -> Path:
@@ -195,13 +179,14 @@ def _lateness(
         ui.start()
     runtime.start()
     page = None
-    timed: TimedPolicy | None = None
+    timer: ShadowTracker | None = None
     try:
         if policy is not None:
             from trainer.policy import PolicyController
 
-            timed = TimedPolicy(PolicyController.load(policy))
-            runtime.loop.set_policy(timed)
+            # its step window holds exactly the measured stretch: the steps before it drop out
+            timer = ShadowTracker(step_window=round(seconds / TICK_PERIOD_S))
+            runtime.loop.set_policy(TimedController(PolicyController.load(policy), timer))
             _wait(lambda: runtime.has_policy, 2.0)
             runtime.request_mode(Mode.SHADOW)
         runtime.recording.start("bench-lateness")
@@ -213,8 +198,6 @@ def _lateness(
             frame.locator("#readout").click()
             page.keyboard.down("w")
         runtime.loop.stats.lateness_s.clear()
-        if timed is not None:
-            timed.step_us.clear()
         cpu0, wall0 = time.process_time(), time.perf_counter()
         time.sleep(seconds)
         cpu = (time.process_time() - cpu0) / (time.perf_counter() - wall0)
@@ -227,10 +210,10 @@ def _lateness(
         if ui is not None:
             ui.close()
         runtime.close()
-    steps = np.asarray(timed.step_us) if timed is not None and timed.step_us else np.asarray([np.nan])
+    steps = timer.metrics() if timer is not None else None
     return {
-        "step_p50_us": float(np.percentile(steps, 50)),
-        "step_p99_us": float(np.percentile(steps, 99)),
+        "step_p50_us": steps.step_p50_us if steps is not None else float("nan"),
+        "step_p99_us": steps.step_p99_us if steps is not None else float("nan"),
         "p50": float(np.percentile(late, 50)),
         "p99": float(np.percentile(late, 99)),
         "max": float(late.max()),
