@@ -29,6 +29,7 @@ import logging
 import os
 import sys
 import threading
+import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -37,7 +38,8 @@ from app.controllers.base import Controller
 from app.controllers.baseline import BaselineConfig, BaselineController
 from app.loop import ControlLoop, LoopStats, TickSink
 from app.ports import Base, GroundTruthSource, UwbSource
-from app.recording import RecordingControl
+from app.recording import RecordingControl, session_filename
+from app.replay_buffer import TickRing
 from app.safety import SafetyConfig, SafetyLayer
 from app.sim.geometry import DEFAULT_MOUNTS, RadioMount
 from app.sim.world import SimBase, SimConfig, SimUwbSource, SimWorld
@@ -151,6 +153,8 @@ class LiveRuntime:
         )
         self.loop.stats = LoopStats(lateness_window=LATENESS_WINDOW)
         self.recording = RecordingControl(self.loop, config.sessions, self.session_metadata)
+        self.ring = TickRing()
+        self.loop.add_sink_now(self.ring)
         self._thread: threading.Thread | None = None
         self._previous_switch = sys.getswitchinterval()
         self.error: BaseException | None = None
@@ -212,6 +216,16 @@ class LiveRuntime:
         policy = PolicyController.load(path)
         self.policy_name = str(path)
         return policy
+
+    def save_last(self, name: str = "") -> Path:
+        """Write the last 60 s of ticks as a session in the sessions folder; returns its path."""
+        self.config.sessions.mkdir(parents=True, exist_ok=True)
+        started = time.time()
+        path = self.config.sessions / session_filename(name or "last-60s", started)
+        while path.exists():
+            path = path.with_name(f"{path.stem}-1.mcap")
+        self.ring.save(path, {**self.session_metadata(), "session_name": name or path.stem})
+        return path
 
     @property
     def has_policy(self) -> bool:

@@ -77,6 +77,8 @@ def test_holding_a_key_drives_records_and_releasing_stops(browser: Any, tmp_path
         page.get_by_role("button", name="Stop recording").click()
         assert wait_until(lambda: not ui.runtime.recording.recording and bool(ui.runtime.recording.sessions))
         path = ui.runtime.recording.sessions[-1].path
+        page.get_by_role("button", name="Save the last 60 s").click()
+        assert wait_until(lambda: len(list(tmp_path.glob("*.mcap"))) == 2, 10.0)
         page.close()
     arrays = read_session(path)
     pressed = arrays.human_valid & (arrays.human[:, 0] > 0.7)

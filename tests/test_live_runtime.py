@@ -207,3 +207,24 @@ def test_followme_run_without_a_chair_records_nothing_moving(tmp_path: Path) -> 
     assert out.startswith("followme UI: http://127.0.0.1:")
     session = list(tmp_path.glob("*.mcap"))
     assert session == []  # nothing was recorded: recording is the operator's choice
+
+
+def test_save_the_last_60_s_writes_a_session_from_the_ring(tmp_path: Path) -> None:
+    runtime = LiveRuntime(LiveConfig(sessions=tmp_path, scenario="line"), clock=SimulatedClock())
+    runtime.loop.run(max_ticks=3500)
+    path = runtime.save_last("the stumble")
+    arrays = read_session(path)
+    assert len(arrays.t) == 3000  # 60 s at 50 Hz: the oldest 500 ticks are gone
+    last = runtime.loop.last_tick
+    assert last is not None and arrays.stamp_ns[-1] == last.stamp_ns
+    assert arrays.index[0] == last.index - 2999
+    assert arrays.metadata["session_name"] == "the stumble"
+    assert "ring buffer" in arrays.metadata["saved_from"]
+    assert path.name.startswith("the-stumble-") and path.parent == tmp_path
+
+
+def test_save_the_last_60_s_before_any_tick_says_so(tmp_path: Path) -> None:
+    runtime = LiveRuntime(LiveConfig(sessions=tmp_path, scenario="line"), clock=SimulatedClock())
+    with pytest.raises(ValueError, match="nothing to save"):
+        runtime.save_last()
+    assert list(tmp_path.glob("*.mcap")) == []

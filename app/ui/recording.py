@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
+from pathlib import Path
 
 import viser
 
@@ -10,16 +12,23 @@ from app.recording import RecordingControl
 
 
 class RecordingPanel:
-    def __init__(self, server: viser.ViserServer, recording: RecordingControl) -> None:
+    def __init__(
+        self, server: viser.ViserServer, recording: RecordingControl, save_last: Callable[[str], Path]
+    ) -> None:
         self.recording = recording
+        self._save_last = save_last
         gui = server.gui
         with gui.add_folder("Recording"):
             self.name = gui.add_text("Session name", initial_value="")
             self.notes = gui.add_text("Notes", initial_value="", multiline=True)
             self.button = gui.add_button("Start recording", color="green", icon=viser.Icon.PLAYER_RECORD)
+            self.save_last = gui.add_button(
+                "Save the last 60 s", hint="Nobody pressed record? Keep it anyway"
+            )
             self.message = gui.add_markdown("")
             self.listing = gui.add_markdown("_No sessions recorded in this run yet._")
         self.button.on_click(lambda _: self._toggle())
+        self.save_last.on_click(lambda _: self._on_save_last())
         self.notes.on_update(lambda _: self.recording.set_notes(self.notes.value))
 
     def _toggle(self) -> None:
@@ -38,6 +47,14 @@ class RecordingPanel:
         except (OSError, RuntimeError) as exc:
             self.message.content = f"**Could not record:** {exc}"
         self._refresh()
+
+    def _on_save_last(self) -> None:
+        try:
+            path = self._save_last(self.name.value)
+        except (OSError, ValueError) as exc:
+            self.message.content = f"**Could not save:** {exc}"
+            return
+        self.message.content = f"Saved the last 60 s to `{path}`"
 
     def _refresh(self) -> None:
         recording = self.recording.recording

@@ -85,7 +85,7 @@ class LiveUI:
         with server.gui.add_folder("Teleop"):
             server.gui.add_html(TELEOP_FRAME)
         self.status = StatusPanel(server, runtime, self.state)
-        self.recording = RecordingPanel(server, runtime.recording)
+        self.recording = RecordingPanel(server, runtime.recording, runtime.save_last)
         self.plots = PlotsPanel(server, self.state)
         self.scene = ScenePanel(
             server, self.state, runtime.mounts, fresh_s=runtime.config.safety.uwb_max_age_s
