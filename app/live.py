@@ -36,6 +36,7 @@ from pathlib import Path
 from app.clock import Clock, RealTimeClock
 from app.controllers.base import Controller
 from app.controllers.baseline import BaselineConfig, BaselineController
+from app.evaluation.shadow import ShadowTracker, TimedController
 from app.loop import ControlLoop, LoopStats, TickSink
 from app.ports import Base, GroundTruthSource, UwbSource
 from app.recording import RecordingControl, session_filename
@@ -135,11 +136,16 @@ class LiveRuntime:
         uwb = SimUwbSource(self.world)
         truth = self.world
         base = SimBase(self.world) if config.base == "sim" else NullBase()
+        self.shadow = ShadowTracker()
+        """Shadow figures since the policy was loaded (what the UI shows), with its step latency."""
+        self.policy_dir: Path | None = None
         self.hub = TeleopHub(
             v_limit=config.safety.v_max, omega_limit=config.safety.omega_max, on_estop=self.estop
         )
         self.policy_name = ""
-        policy = self._load(config.policy) if config.policy is not None else None
+        policy: Controller | None = None
+        if config.policy is not None:
+            policy = TimedController(self._load(config.policy), self.shadow)
         self.loop = ControlLoop(
             clock=clock or RealTimeClock(),
             uwb=uwb,
@@ -152,9 +158,12 @@ class LiveRuntime:
             mode=Mode.MANUAL,
         )
         self.loop.stats = LoopStats(lateness_window=LATENESS_WINDOW)
-        self.recording = RecordingControl(self.loop, config.sessions, self.session_metadata)
+        self.recording = RecordingControl(
+            self.loop, config.sessions, self.session_metadata, lambda: self.policy_dir
+        )
         self.ring = TickRing()
         self.loop.add_sink_now(self.ring)
+        self.loop.add_sink_now(self.shadow)
         self._thread: threading.Thread | None = None
         self._previous_switch = sys.getswitchinterval()
         self.error: BaseException | None = None
@@ -207,14 +216,22 @@ class LiveRuntime:
         self.loop.request_mode(mode)
 
     def load_policy(self, path: Path) -> None:
-        """Load a checkpoint as the policy (``trainer.errors.CheckpointError`` names what is wrong)."""
-        self.loop.set_policy(self._load(path))
+        """Load a checkpoint as the policy (``trainer.errors.CheckpointError`` names what is wrong).
+
+        Its shadow figures start afresh: the UI's tracker is replaced on the loop's next tick.
+        """
+        policy = self._load(path)
+        old, self.shadow = self.shadow, ShadowTracker()
+        self.loop.remove_sink(old, wait=False)
+        self.loop.add_sink(self.shadow)
+        self.loop.set_policy(TimedController(policy, self.shadow))
 
     def _load(self, path: Path) -> Controller:
         from trainer.policy import PolicyController
 
         policy = PolicyController.load(path)
         self.policy_name = str(path)
+        self.policy_dir = Path(path)
         return policy
 
     def save_last(self, name: str = "") -> Path:

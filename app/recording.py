@@ -4,11 +4,14 @@ The UI's record button calls :meth:`RecordingControl.start` and :meth:`Recording
 its own thread. The writer joins the loop as a sink (applied on the loop's next tick, so a session
 starts and ends on whole ticks) and is closed off the loop thread; closing drains its queue, so
 nothing recorded is lost. Operator notes go into the session as a ``followme.notes`` record (the
-latest wins), so they can be edited while recording.
+latest wins), so they can be edited while recording. With a policy loaded, its checkpoint is attached
+to the session, and the shadow figures of the session's shadow ticks are written as a
+``followme.shadow`` record when it ends.
 """
 
 from __future__ import annotations
 
+import json
 import re
 import threading
 import time
@@ -16,6 +19,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+from app.evaluation.shadow import ShadowTracker
 from app.loop import ControlLoop
 from recorder.writer import SessionWriter, WriterStats
 
@@ -34,6 +38,18 @@ class RecordedSession:
     """Why the writer failed, if it did (what it wrote before is kept and recoverable)."""
 
 
+SHADOW_RECORD = "followme.shadow"
+"""Metadata record with the shadow figures of a session recorded while a policy predicted."""
+
+
+def attach_checkpoint(writer: SessionWriter, folder: Path) -> None:
+    """Attach the policy's checkpoint files (``policy/<name>``), so the session says what predicted."""
+    for file in sorted(folder.iterdir()):
+        if file.is_file():
+            media = "application/json" if file.suffix == ".json" else "application/octet-stream"
+            writer.add_attachment(f"policy/{file.name}", file.read_bytes(), media)
+
+
 def session_filename(name: str, started: float) -> str:
     """``<name>-YYYYmmdd-HHMMSS.mcap`` with the name reduced to safe characters."""
     slug = re.sub(r"[^A-Za-z0-9_.-]+", "-", name.strip()).strip("-.") or "session"
@@ -43,10 +59,18 @@ def session_filename(name: str, started: float) -> str:
 class RecordingControl:
     """Owns the live loop's current session writer. Thread-safe."""
 
-    def __init__(self, loop: ControlLoop, folder: Path, metadata: Callable[[], dict[str, str]]) -> None:
+    def __init__(
+        self,
+        loop: ControlLoop,
+        folder: Path,
+        metadata: Callable[[], dict[str, str]],
+        policy_dir: Callable[[], Path | None] = lambda: None,
+    ) -> None:
         self._loop = loop
         self.folder = folder
         self._metadata = metadata
+        self._policy_dir = policy_dir
+        self._shadow: ShadowTracker | None = None
         self._lock = threading.Lock()
         self._writer: SessionWriter | None = None
         self._name = ""
@@ -85,7 +109,12 @@ class RecordingControl:
                 path = path.with_name(f"{path.stem}-{n}.mcap")
             metadata = {**self._metadata(), "session_name": name or path.stem, "operator_notes": notes}
             writer = SessionWriter(path, metadata)
+            policy = self._policy_dir()
+            if policy is not None:
+                attach_checkpoint(writer, policy)
+            self._shadow = ShadowTracker()
             self._loop.add_sink(writer)
+            self._loop.add_sink(self._shadow)
             self._writer, self._name, self._started = writer, name or path.stem, started
             return path
 
@@ -102,6 +131,11 @@ class RecordingControl:
                 return None
             self._writer = None
             self._loop.remove_sink(writer, wait=True)
+            shadow, self._shadow = self._shadow, None
+            if shadow is not None:
+                self._loop.remove_sink(shadow, wait=False)
+                if shadow.compared:  # the shadow figures of this session, as followme shadow gives them
+                    writer.add_metadata(SHADOW_RECORD, {"metrics": json.dumps(shadow.metrics().as_dict())})
             error = ""
             stats: WriterStats | None = None
             try:
@@ -120,4 +154,4 @@ class RecordingControl:
             return session
 
 
-__all__ = ["RecordedSession", "RecordingControl", "session_filename"]
+__all__ = ["SHADOW_RECORD", "RecordedSession", "RecordingControl", "attach_checkpoint", "session_filename"]

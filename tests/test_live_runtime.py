@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 
 from app.clock import SimulatedClock
+from app.evaluation.shadow import shadow_session
 from app.live import LiveConfig, LiveRuntime, request_realtime
 from app.recording import session_filename
 from app.ui.controls import available_modes
@@ -24,6 +25,7 @@ from app.ui.state import LiveState
 from recorder.model import TICK_PERIOD_S, Command, GroundTruth, Mode, Observation, Pose2D, Tick, UwbReading
 from recorder.reader import read_session
 from tests.test_evaluation import _checkpoint
+from trainer.policy import PolicyController
 
 
 def _tick(i: int, v: float = 0.5, omega: float = 0.0, truth: bool = False, r: float = 2.0) -> Tick:
@@ -228,3 +230,33 @@ def test_save_the_last_60_s_before_any_tick_says_so(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="nothing to save"):
         runtime.save_last()
     assert list(tmp_path.glob("*.mcap")) == []
+
+
+def test_a_shadow_recording_attaches_the_policy_and_records_its_figures(tmp_path: Path) -> None:
+    import json
+
+    from app.recording import SHADOW_RECORD
+    from recorder.reader import read_attachment
+
+    runtime = LiveRuntime(LiveConfig(sessions=tmp_path, scenario="line"), clock=SimulatedClock())
+    checkpoint = _checkpoint("mlp")
+    runtime.load_policy(checkpoint)
+    runtime.loop.run(max_ticks=2)
+    runtime.request_mode(Mode.SHADOW)
+    path = runtime.recording.start("shadow-drive")
+    operator = runtime.hub.connect("test operator")
+    for seq in range(1, 301):  # 6 s of an operator holding 0.5 m/s forward
+        runtime.hub.command(operator.client_id, seq, 0.5, 0.0, deadman=True)
+        runtime.loop.step()
+    session = runtime.recording.stop()
+    assert session is not None and not session.error
+    live = runtime.shadow.metrics()
+    assert live.compared >= 295 and math.isfinite(live.step_p50_us)
+    arrays = read_session(path)
+    records = dict(arrays.metadata_records)
+    recorded = json.loads(records[SHADOW_RECORD]["metrics"])
+    assert recorded["compared"] == live.compared
+    assert recorded["mae_v"] == pytest.approx(live.mae_v)
+    assert read_attachment(path, "policy/checkpoint.json").data.startswith(b"{")
+    offline = shadow_session(arrays, PolicyController.load(checkpoint))
+    assert offline.compared == live.compared and offline.mae_v == pytest.approx(live.mae_v, rel=1e-9)

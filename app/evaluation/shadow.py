@@ -23,6 +23,7 @@ What is compared: the ticks on which the human drove with a command no older tha
 from __future__ import annotations
 
 import math
+import time
 from collections import deque
 from dataclasses import asdict, dataclass, field
 from typing import Any
@@ -185,8 +186,6 @@ class TimedController:
         self.inner.reset()
 
     def step(self, observation: Any) -> Command:
-        import time
-
         start = time.perf_counter()
         command: Command = self.inner.step(observation)
         self.tracker.record_step(time.perf_counter() - start)

@@ -4,8 +4,9 @@ World frame as in ``app.sim.geometry`` (x forward at the start, y left, z up). T
 its pose; each radio's node sits at its mount, so its range circle (a unit circle scaled by the range)
 and its angle-of-arrival ray are drawn in the radio's own frame exactly as the radio reports them. A
 reading is green when valid and fresh, amber when valid but older than the safety layer's limit and
-red when invalid. With "follow chair" the world is shifted so the chair stays at the origin, which
-keeps the camera on it whatever the user does with the view.
+red when invalid. In shadow and autonomous mode the policy's intended path (its command held for 2 s)
+is drawn in green ahead of the chair. With "follow chair" the world is shifted so the chair stays at
+the origin, which keeps the camera on it whatever the user does with the view.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import viser
 
 from app.sim.geometry import RadioMount, chair_to_world, estimate_leader
 from app.ui.state import LiveState
-from recorder.model import Tick, UwbReading
+from recorder.model import Command, Pose2D, Tick, UwbReading
 
 GREEN = (46, 160, 67)
 AMBER = (230, 140, 20)
@@ -50,6 +51,23 @@ def _colour_array(colour: tuple[int, int, int], segments: int) -> np.ndarray:
 def _show(handle: viser.SceneNodeHandle, visible: bool) -> None:
     if handle.visible != visible:  # an unchanged property still costs a message
         handle.visible = visible
+
+
+INTENDED_S = 2.0
+"""How far ahead the policy's intended path is drawn: its current command held this long."""
+
+
+def intended_path(pose: Pose2D, command: Command, seconds: float = INTENDED_S) -> list[tuple[float, float]]:
+    """Where the chair would go holding ``command`` for ``seconds`` (unicycle, 0.1 s steps)."""
+    x, y, yaw = pose.x, pose.y, pose.yaw
+    points = [(x, y)]
+    dt = 0.1
+    for _ in range(round(seconds / dt)):
+        yaw += command.omega * dt
+        x += command.v * math.cos(yaw) * dt
+        y += command.v * math.sin(yaw) * dt
+        points.append((x, y))
+    return points
 
 
 def reading_colour(reading: UwbReading, max_age_s: float) -> tuple[int, int, int]:
@@ -155,6 +173,14 @@ class ScenePanel:
             thickness=1.5,
             thickness_units="screen",
         )
+        self._intended = scene.add_line_segments(
+            "/world/intended",
+            points=_polyline([]),
+            colors=(40, 160, 90),
+            thickness=3.0,
+            thickness_units="screen",
+            visible=False,
+        )
         self._frames = 0
         self._colours: list[tuple[int, int, int] | None] = [None, None]
 
@@ -177,6 +203,11 @@ class ScenePanel:
                 self.state.add_estimate(wx, wy)
         else:
             _show(self._estimate, False)
+        if tick.controller is not None and tick.controller.finite:
+            self._intended.points = _polyline(intended_path(pose, tick.controller), z=0.05)
+            _show(self._intended, True)
+        else:
+            _show(self._intended, False)
         if tick.truth is not None:
             self._leader.position = (tick.truth.leader.x, tick.truth.leader.y, 0.9)
             _show(self._leader, True)

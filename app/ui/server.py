@@ -24,6 +24,7 @@ from app.ui.gateway import Gateway
 from app.ui.plots import PlotsPanel
 from app.ui.recording import RecordingPanel
 from app.ui.scene import ScenePanel
+from app.ui.shadow import ShadowPanel
 from app.ui.state import LiveState
 from app.ui.status import StatusPanel, flag_names
 from recorder.model import TICK_PERIOD_S
@@ -85,6 +86,7 @@ class LiveUI:
         with server.gui.add_folder("Teleop"):
             server.gui.add_html(TELEOP_FRAME)
         self.status = StatusPanel(server, runtime, self.state)
+        self.shadow = ShadowPanel(server, runtime)
         self.recording = RecordingPanel(server, runtime.recording, runtime.save_last)
         self.plots = PlotsPanel(server, self.state)
         self.scene = ScenePanel(
@@ -155,6 +157,7 @@ class LiveUI:
                         self.status.update()
                         self.controls.update()
                         self.recording.update()
+                        self.shadow.update()
                     if self.frames % self._every_plot == 0:
                         self.plots.update()
             except Exception:  # a UI hiccup must never take the chair's loop with it
