@@ -1,0 +1,193 @@
+"""Retraining beside a live chair: training in its own process, and the folder of every policy trained.
+
+:class:`RetrainJob` trains in a *spawned* process with one torch thread, so the 50 Hz loop keeps its
+interpreter and its cores (torch's worker threads busy-wait; in the same process, or with every core,
+training starves the loop). The child reports each epoch through a queue (epoch, losses, ETA), can be
+cancelled at the next batch, and ends with the checkpoint saved in the :class:`PolicyRegistry` or a
+message that says what went wrong (a bad session, too few pairs).
+
+:class:`PolicyRegistry` is a folder with one checkpoint directory per trained policy and an
+``index.json`` listing name, time, sessions, settings and offline metrics, so any earlier policy can
+be picked again.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import queue
+import re
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+
+@dataclass(frozen=True)
+class RetrainRequest:
+    sessions: tuple[str, ...]
+    model: str = "lstm"
+    inputs: str = "RA"
+    weighting: str = "none"
+    epochs: int | None = None
+    name: str = ""
+
+
+@dataclass
+class RetrainStatus:
+    state: str = "idle"
+    """``idle``, ``running``, ``done``, ``failed`` or ``cancelled``."""
+    epoch: int = 0
+    max_epochs: int = 0
+    loss: float | None = None
+    val_loss: float | None = None
+    eta_s: float = 0.0
+    message: str = ""
+    checkpoint: str = ""
+    metrics: dict[str, Any] = field(default_factory=dict)
+
+
+def _child(request: RetrainRequest, out: str, events: Any, cancel: Any) -> None:
+    """The training process: train, save, report (never raises: every outcome is a message)."""
+    try:
+        from trainer.checkpoint import save_checkpoint
+        from trainer.config import TrainConfig
+        from trainer.errors import TrainingCancelledError
+        from trainer.train import train
+
+        config = TrainConfig(
+            model=request.model,  # type: ignore[arg-type]
+            inputs=request.inputs,  # type: ignore[arg-type]
+            weighting=request.weighting,  # type: ignore[arg-type]
+            epochs=request.epochs,
+        )
+        try:
+            result = train(
+                list(request.sessions),
+                config,
+                progress=lambda p: events.put({"type": "progress", **p.as_dict()}),
+                cancel=cancel,
+                threads=1,
+            )
+        except TrainingCancelledError:
+            events.put({"type": "cancelled"})
+            return
+        save_checkpoint(result, Path(out))
+        events.put({"type": "done", "checkpoint": out, "metrics": result.metrics()})
+    except Exception as exc:  # a bad session, too few pairs, a full disk: say it, do not crash the UI
+        events.put({"type": "failed", "message": f"{type(exc).__name__}: {exc}"})
+
+
+class RetrainJob:
+    """One training run in a child process. ``poll()`` from any thread updates :attr:`status`."""
+
+    def __init__(self, request: RetrainRequest, out: Path) -> None:
+        ctx = multiprocessing.get_context("spawn")  # a clean interpreter: no copy of the live loop
+        self.request = request
+        self.out = out
+        self._events: Any = ctx.Queue()
+        self._cancel: Any = ctx.Event()
+        self._process = ctx.Process(
+            target=_child, args=(request, str(out), self._events, self._cancel), daemon=True
+        )
+        self.status = RetrainStatus(state="running", message="starting")
+        self.started = time.time()
+        self._process.start()
+
+    def cancel(self) -> None:
+        self._cancel.set()
+
+    def poll(self) -> RetrainStatus:
+        """Apply what the child reported since the last call."""
+        while True:
+            try:
+                event = self._events.get_nowait()
+            except queue.Empty:
+                break
+            self._apply(event)
+        if self.status.state == "running" and not self._process.is_alive():
+            self._process.join(0.1)
+            if self._events.empty():
+                code = self._process.exitcode
+                self.status.state = "failed"
+                self.status.message = f"the training process ended without a result (exit code {code})"
+        return self.status
+
+    def _apply(self, event: dict[str, Any]) -> None:
+        s = self.status
+        kind = event["type"]
+        if kind == "progress":
+            s.epoch, s.max_epochs = int(event["epoch"]), int(event["max_epochs"])
+            s.loss, s.val_loss, s.eta_s = event.get("loss"), event.get("val_loss"), float(event["eta_s"])
+            s.message = f"epoch {s.epoch}/{s.max_epochs}"
+        elif kind == "done":
+            s.state, s.checkpoint, s.metrics = "done", event["checkpoint"], event["metrics"]
+            s.message = "trained"
+        elif kind == "cancelled":
+            s.state, s.message = "cancelled", "cancelled"
+        else:
+            s.state, s.message = "failed", str(event.get("message", "failed"))
+
+    def wait(self, timeout_s: float) -> RetrainStatus:
+        """Poll until the job ends or ``timeout_s`` passes (tests, scripts)."""
+        deadline = time.monotonic() + timeout_s
+        while self.poll().state == "running" and time.monotonic() < deadline:
+            time.sleep(0.05)
+        return self.status
+
+
+class PolicyRegistry:
+    """A folder of trained policies with an ``index.json``; every policy is kept."""
+
+    def __init__(self, folder: Path) -> None:
+        self.folder = folder
+
+    def new_path(self, name: str) -> Path:
+        self.folder.mkdir(parents=True, exist_ok=True)
+        slug = re.sub(r"[^A-Za-z0-9_.-]+", "-", name.strip()).strip("-.") or "policy"
+        path = self.folder / f"{slug[:40]}-{time.strftime('%Y%m%d-%H%M%S')}"
+        n = 1
+        while path.exists():
+            n += 1
+            path = path.with_name(f"{path.name}-{n}")
+        return path
+
+    def entries(self) -> list[dict[str, Any]]:
+        index = self.folder / "index.json"
+        if not index.exists():
+            return []
+        try:
+            data = json.loads(index.read_text())
+        except (OSError, ValueError):
+            return []
+        return [e for e in data if isinstance(e, dict)]
+
+    def add(self, request: RetrainRequest, status: RetrainStatus) -> dict[str, Any]:
+        entry = {
+            "name": Path(status.checkpoint).name,
+            "path": status.checkpoint,
+            "time": time.strftime("%Y-%m-%d %H:%M:%S"),
+            "request": asdict(request),
+            "metrics": status.metrics,
+        }
+        entries = [*self.entries(), entry]
+        tmp = self.folder / "index.json.tmp"
+        tmp.write_text(json.dumps(entries, indent=2, default=str) + "\n")
+        tmp.replace(self.folder / "index.json")
+        return entry
+
+
+def todays_sessions(folder: Path) -> list[Path]:
+    """The sessions in ``folder`` recorded today (the Retrain panel's default), oldest first."""
+    if not folder.is_dir():
+        return []
+    today = time.strftime("%Y-%m-%d")
+    found = [
+        p
+        for p in folder.glob("*.mcap")
+        if time.strftime("%Y-%m-%d", time.localtime(p.stat().st_mtime)) == today
+    ]
+    return sorted(found, key=lambda p: p.stat().st_mtime)
+
+
+__all__ = ["PolicyRegistry", "RetrainJob", "RetrainRequest", "RetrainStatus", "todays_sessions"]

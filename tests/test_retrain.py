@@ -1,0 +1,71 @@
+"""Retraining in a child process: progress, result, cancel, failure, and the registry of policies."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import pytest
+
+from app.retrain import PolicyRegistry, RetrainJob, RetrainRequest, todays_sessions
+from app.simulate import SimulateConfig, run_simulation
+from trainer.policy import PolicyController
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("demo") / "demo.mcap"
+    run_simulation(SimulateConfig(out=path, scenario="random", controller="expert", duration_s=30.0))
+    return path
+
+
+def test_a_job_trains_in_a_child_process_and_reports_progress(demo: Path, tmp_path: Path) -> None:
+    registry = PolicyRegistry(tmp_path / "policies")
+    request = RetrainRequest(sessions=(str(demo),), model="mlp", epochs=5, name="first")
+    job = RetrainJob(request, registry.new_path(request.name))
+    seen_epochs: set[int] = set()
+    deadline = time.monotonic() + 120
+    while job.poll().state == "running" and time.monotonic() < deadline:
+        seen_epochs.add(job.status.epoch)
+        time.sleep(0.02)
+    status = job.status
+    assert status.state == "done", status.message
+    assert status.max_epochs == 5 and max(seen_epochs | {status.epoch}) >= 1
+    assert status.metrics["test_mse"] > 0
+    policy = PolicyController.load(status.checkpoint)  # a real checkpoint, loadable in the loop
+    assert policy is not None
+    entry = registry.add(request, status)
+    (listed,) = registry.entries()  # read back from index.json
+    assert listed["path"] == entry["path"] == status.checkpoint
+    assert listed["request"]["model"] == "mlp" and listed["request"]["sessions"] == [str(demo)]
+    assert listed["metrics"]["test_mse"] == pytest.approx(status.metrics["test_mse"])
+    assert entry["name"].startswith("first-")
+
+
+def test_a_job_can_be_cancelled(demo: Path, tmp_path: Path) -> None:
+    job = RetrainJob(RetrainRequest(sessions=(str(demo),), model="lstm", epochs=200), tmp_path / "ckpt")
+    deadline = time.monotonic() + 120
+    while job.poll().epoch < 1 and job.status.state == "running" and time.monotonic() < deadline:
+        time.sleep(0.05)
+    job.cancel()
+    assert job.wait(60).state == "cancelled"
+    assert not (tmp_path / "ckpt").exists()
+
+
+def test_a_failing_job_says_why(tmp_path: Path) -> None:
+    bad = tmp_path / "not-a-session.mcap"
+    bad.write_bytes(b"not an mcap file")
+    status = RetrainJob(RetrainRequest(sessions=(str(bad),), model="mlp"), tmp_path / "ckpt").wait(120)
+    assert status.state == "failed"
+    assert "not-a-session.mcap" in status.message
+
+
+def test_todays_sessions_lists_the_folder_oldest_first(tmp_path: Path) -> None:
+    for name in ("b.mcap", "a.mcap"):
+        (tmp_path / name).write_bytes(b"")
+        time.sleep(0.01)
+    (tmp_path / "notes.txt").write_text("x")
+    assert [p.name for p in todays_sessions(tmp_path)] == ["b.mcap", "a.mcap"]
+    assert todays_sessions(tmp_path / "missing") == []
