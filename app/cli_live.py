@@ -39,6 +39,13 @@ def _common(p: argparse.ArgumentParser) -> None:
         help="where recorded sessions go (default ./sessions)",
     )
     p.add_argument("--policy", type=Path, default=None, metavar="CKPT", help="load this policy at start")
+    p.add_argument(
+        "--policies",
+        type=Path,
+        default=Path("policies"),
+        metavar="DIR",
+        help="where retrained policies are kept (default ./policies)",
+    )
 
 
 def add_parsers(sub: Any) -> None:
@@ -83,6 +90,7 @@ def cmd_live(args: argparse.Namespace) -> int:
             scenario=args.scenario,
             seed=args.seed,
             sessions=args.sessions,
+            policies=args.policies,
             policy=args.policy,
         )
     except ValueError as exc:

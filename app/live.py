@@ -41,6 +41,7 @@ from app.loop import ControlLoop, LoopStats, TickSink
 from app.ports import Base, GroundTruthSource, UwbSource
 from app.recording import RecordingControl, session_filename
 from app.replay_buffer import TickRing
+from app.retrain import PolicyRegistry, RetrainJob, RetrainRequest, RetrainStatus
 from app.safety import SafetyConfig, SafetyLayer
 from app.sim.geometry import DEFAULT_MOUNTS, RadioMount
 from app.sim.world import SimBase, SimConfig, SimUwbSource, SimWorld
@@ -98,6 +99,8 @@ class LiveConfig:
     duration_s: float = 3600.0
     """How long the simulated leader walks (then stands still)."""
     sessions: Path = Path("sessions")
+    policies: Path = Path("policies")
+    """Where retrained policies are kept (one folder each, and an ``index.json``)."""
     policy: Path | None = None
     """A checkpoint to load at start (it only drives when the operator picks a policy mode)."""
     safety: SafetyConfig = field(default_factory=SafetyConfig)
@@ -161,6 +164,10 @@ class LiveRuntime:
         self.recording = RecordingControl(
             self.loop, config.sessions, self.session_metadata, lambda: self.policy_dir
         )
+        self.registry = PolicyRegistry(config.policies)
+        self.job: RetrainJob | None = None
+        self.candidate = False
+        """The loaded policy is a fresh retrain not yet promoted: it may predict (shadow), not drive."""
         self.ring = TickRing()
         self.loop.add_sink_now(self.ring)
         self.loop.add_sink_now(self.shadow)
@@ -194,6 +201,8 @@ class LiveRuntime:
 
     def close(self) -> None:
         """Stop recording (the session is kept), stop the loop (the base stops), restore the GIL."""
+        if self.job is not None and self.job.status.state == "running":
+            self.job.cancel()
         self.recording.stop()
         self.loop.stop()
         if self._thread is not None:
@@ -212,19 +221,56 @@ class LiveRuntime:
         self.loop.reset_estop()
 
     def request_mode(self, mode: Mode) -> None:
-        """Raises ``ValueError`` when the mode needs a policy and none is loaded."""
+        """Raises ``ValueError`` when the mode needs a policy and none is loaded, or it is a candidate."""
+        if mode is Mode.AUTONOMOUS and self.candidate:
+            raise ValueError("the policy is a retrained candidate: promote it before it drives")
         self.loop.request_mode(mode)
 
-    def load_policy(self, path: Path) -> None:
+    # -- retraining -----------------------------------------------------------------------------------
+
+    def start_retrain(self, request: RetrainRequest) -> RetrainJob:
+        """Train in a child process (``RuntimeError`` while another retrain runs)."""
+        if self.job is not None and self.job.status.state == "running":
+            raise RuntimeError("a retrain is already running")
+        if not request.sessions:
+            raise ValueError("choose at least one session to train on")
+        name = request.name or f"{request.model}-{request.inputs}-{request.weighting}"
+        self.job = RetrainJob(request, self.registry.new_path(name))
+        return self.job
+
+    def poll_retrain(self) -> RetrainStatus | None:
+        """Progress of the current retrain; when it is done, register it and load it as the candidate.
+
+        The candidate predicts in shadow mode (the mode switches to shadow unless the chair is driving
+        autonomously, which a retrain never interrupts); it drives only after :meth:`promote`.
+        """
+        job = self.job
+        if job is None:
+            return None
+        before = job.status.state
+        status = job.poll()
+        if before == "running" and status.state == "done":
+            self.registry.add(job.request, status)
+            if self.loop.mode is not Mode.AUTONOMOUS:
+                self.load_policy(Path(status.checkpoint), candidate=True, mode=Mode.SHADOW)
+        return status
+
+    def promote(self) -> None:
+        """Let the candidate drive (``autonomous`` becomes available)."""
+        self.candidate = False
+
+    def load_policy(self, path: Path, *, candidate: bool = False, mode: Mode | None = None) -> None:
         """Load a checkpoint as the policy (``trainer.errors.CheckpointError`` names what is wrong).
 
-        Its shadow figures start afresh: the UI's tracker is replaced on the loop's next tick.
+        Its shadow figures start afresh: the UI's tracker is replaced on the loop's next tick. A
+        ``candidate`` (a fresh retrain) may predict but not drive until promoted.
         """
         policy = self._load(path)
+        self.candidate = candidate
         old, self.shadow = self.shadow, ShadowTracker()
         self.loop.remove_sink(old, wait=False)
         self.loop.add_sink(self.shadow)
-        self.loop.set_policy(TimedController(policy, self.shadow))
+        self.loop.set_policy(TimedController(policy, self.shadow), mode)
 
     def _load(self, path: Path) -> Controller:
         from trainer.policy import PolicyController

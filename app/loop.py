@@ -155,14 +155,17 @@ class ControlLoop:
 
         self._requests.put(resume)
 
-    def set_policy(self, policy: Controller | None) -> None:
-        """Swap the learned policy on the next tick; without one, policy modes fall back to manual."""
+    def set_policy(self, policy: Controller | None, mode: Mode | None = None) -> None:
+        """Swap the learned policy on the next tick; without one, policy modes fall back to manual.
+
+        ``mode``: switch to it on that same tick, once the policy is in place (shadow for a candidate).
+        """
 
         def swap() -> tuple[Event, ...]:
             self._policy = policy
             if policy is not None:
                 policy.reset()
-                return ()
+                return self._set_mode(mode) if mode is not None else ()
             if self.arbiter.mode in (Mode.SHADOW, Mode.AUTONOMOUS):
                 return self.arbiter.set_mode(Mode.MANUAL)
             return ()

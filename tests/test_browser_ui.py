@@ -234,3 +234,29 @@ def test_gamepad_drives_only_while_the_deadman_is_held(browser: Any, tmp_path: P
         assert wait_until(lambda: _applied_v(ui) == 0.0, 1.0, 0.002)
         assert time.monotonic() - released < 0.25
         page.close()
+
+
+def test_retrain_from_the_ui_loads_a_shadow_candidate_then_promote(browser: Any, tmp_path: Path) -> None:
+    from app.simulate import SimulateConfig, run_simulation
+    from recorder.model import Mode
+
+    # the synthetic demonstrator as "the human": today's demonstration in the sessions folder
+    run_simulation(
+        SimulateConfig(out=tmp_path / "demo.mcap", scenario="random", controller="expert", duration_s=30)
+    )
+    with live_chair(tmp_path) as ui:
+        page, _ = _open_ui(browser, ui)
+        page.get_by_text("Retrain", exact=True).first.click()  # open the folder
+        page.get_by_role("button", name="Retrain").click()
+        page.get_by_text("epoch").first.wait_for(timeout=60_000)  # progress from the child process
+        page.get_by_text("Loaded as the shadow candidate").wait_for(timeout=120_000)
+        assert wait_until(lambda: ui.runtime.loop.mode is Mode.SHADOW, 5.0)
+        assert ui.runtime.candidate and ui.runtime.has_policy
+        with pytest.raises(ValueError, match="promote"):
+            ui.runtime.request_mode(Mode.AUTONOMOUS)
+        page.get_by_role("button", name="Promote to drive").click()
+        assert wait_until(lambda: not ui.runtime.candidate, 5.0)
+        ui.runtime.request_mode(Mode.AUTONOMOUS)
+        assert wait_until(lambda: ui.runtime.loop.mode is Mode.AUTONOMOUS, 5.0)
+        assert len(ui.runtime.registry.entries()) == 1
+        page.close()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -69,3 +70,41 @@ def test_todays_sessions_lists_the_folder_oldest_first(tmp_path: Path) -> None:
     (tmp_path / "notes.txt").write_text("x")
     assert [p.name for p in todays_sessions(tmp_path)] == ["b.mcap", "a.mcap"]
     assert todays_sessions(tmp_path / "missing") == []
+
+
+def _mode(runtime: Any) -> Any:
+    tick = runtime.loop.last_tick
+    return tick.mode if tick is not None else None
+
+
+def test_a_retrained_policy_is_a_shadow_candidate_until_promoted(demo: Path, tmp_path: Path) -> None:
+    from app.clock import SimulatedClock
+    from app.live import LiveConfig, LiveRuntime
+    from recorder.model import Mode
+
+    runtime = LiveRuntime(
+        LiveConfig(sessions=tmp_path / "sessions", policies=tmp_path / "policies", scenario="line"),
+        clock=SimulatedClock(),
+    )
+    runtime.start_retrain(RetrainRequest(sessions=(str(demo),), model="mlp", epochs=3))
+    with pytest.raises(RuntimeError, match="already running"):
+        runtime.start_retrain(RetrainRequest(sessions=(str(demo),), model="mlp"))
+    deadline = time.monotonic() + 120
+    while (status := runtime.poll_retrain()) is not None and status.state == "running":
+        assert time.monotonic() < deadline
+        runtime.loop.step()  # the loop keeps ticking while the child trains
+        time.sleep(0.01)
+    assert status is not None
+    assert status.state == "done", status.message
+    assert runtime.candidate
+    runtime.loop.step()  # the swap and the switch to shadow happen on the loop's next tick
+    assert runtime.has_policy and _mode(runtime) is Mode.SHADOW
+    with pytest.raises(ValueError, match="promote"):
+        runtime.request_mode(Mode.AUTONOMOUS)
+    runtime.promote()
+    runtime.request_mode(Mode.AUTONOMOUS)
+    runtime.loop.step()
+    assert _mode(runtime) is Mode.AUTONOMOUS
+    assert [e["path"] for e in runtime.registry.entries()] == [status.checkpoint]
+    with pytest.raises(ValueError, match="at least one session"):
+        runtime.start_retrain(RetrainRequest(sessions=()))

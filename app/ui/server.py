@@ -23,6 +23,7 @@ from app.ui.controls import ControlsPanel
 from app.ui.gateway import Gateway
 from app.ui.plots import PlotsPanel
 from app.ui.recording import RecordingPanel
+from app.ui.retrain import RetrainPanel
 from app.ui.scene import ScenePanel
 from app.ui.shadow import ShadowPanel
 from app.ui.state import LiveState
@@ -87,6 +88,7 @@ class LiveUI:
             server.gui.add_html(TELEOP_FRAME)
         self.status = StatusPanel(server, runtime, self.state)
         self.shadow = ShadowPanel(server, runtime)
+        self.retrain = RetrainPanel(server, runtime)
         self.recording = RecordingPanel(server, runtime.recording, runtime.save_last)
         self.plots = PlotsPanel(server, self.state)
         self.scene = ScenePanel(
@@ -158,6 +160,7 @@ class LiveUI:
                         self.controls.update()
                         self.recording.update()
                         self.shadow.update()
+                        self.retrain.update()
                     if self.frames % self._every_plot == 0:
                         self.plots.update()
             except Exception:  # a UI hiccup must never take the chair's loop with it

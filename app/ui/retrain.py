@@ -1,0 +1,141 @@
+"""Retrain panel: pick sessions, model, inputs and weighting; one button; progress; promote; pick again.
+
+Training runs in a child process (:mod:`app.retrain`), so the loop keeps its ticks. When it is done
+the new policy's offline test MSE is shown beside the current policy's, and it is loaded as the
+shadow candidate: it predicts beside the operator and cannot drive until "Promote to drive".
+Every policy trained is kept in the registry and can be loaded again from the list.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import viser
+
+from app.live import LiveRuntime
+from app.retrain import RetrainRequest, todays_sessions
+
+
+def _mse(value: object) -> str:
+    return f"{value:.4f}" if isinstance(value, float) and math.isfinite(value) else "–"
+
+
+def current_test_mse(runtime: LiveRuntime) -> float | None:
+    """The loaded policy's test MSE from its checkpoint (``None`` without one)."""
+    if runtime.policy_dir is None:
+        return None
+    try:
+        meta = json.loads((runtime.policy_dir / "checkpoint.json").read_text())
+    except (OSError, ValueError):
+        return None
+    value = meta.get("metrics", {}).get("test_mse")
+    return float(value) if isinstance(value, int | float) else None
+
+
+class RetrainPanel:
+    def __init__(self, server: viser.ViserServer, runtime: LiveRuntime) -> None:
+        self.runtime = runtime
+        self.server = server
+        gui = server.gui
+        with gui.add_folder("Retrain", expand_by_default=False):
+            self.sessions_folder = gui.add_folder("Sessions (today's)")
+            self.model = gui.add_dropdown("Model", options=("lstm", "mlp", "svm"), initial_value="lstm")
+            self.inputs = gui.add_dropdown("Inputs", options=("RA", "R", "A"), initial_value="RA")
+            self.weighting = gui.add_dropdown(
+                "Weighting", options=("none", "iwr", "sirius"), initial_value="none"
+            )
+            self.button = gui.add_button("Retrain", color="blue")
+            self.cancel = gui.add_button("Cancel", color="gray", visible=False)
+            self.progress = gui.add_progress_bar(0.0, visible=False, animated=True)
+            self.message = gui.add_markdown("")
+            self.promote = gui.add_button("Promote to drive", color="orange", visible=False)
+            self.policies = gui.add_dropdown("Trained policies", options=("–",), initial_value="–")
+            self.load = gui.add_button("Load this policy")
+        self._boxes: dict[str, viser.GuiCheckboxHandle] = {}
+        self._previous_mse: float | None = None
+        self.refresh_sessions()
+        self.refresh_policies()
+        self.button.on_click(lambda _: self._start())
+        self.cancel.on_click(lambda _: self._cancel())
+        self.promote.on_click(lambda _: self._promote())
+        self.load.on_click(lambda _: self._load())
+
+    def refresh_sessions(self) -> None:
+        """One checkbox per session recorded today (new ones ticked), in the sessions folder."""
+        for path in todays_sessions(self.runtime.config.sessions):
+            key = str(path)
+            if key not in self._boxes:
+                with self.sessions_folder:
+                    self._boxes[key] = self.server.gui.add_checkbox(path.name, initial_value=True)
+
+    def refresh_policies(self) -> None:
+        names = tuple(e["path"] for e in self.runtime.registry.entries()) or ("–",)
+        if tuple(self.policies.options) != names:
+            self.policies.options = names
+
+    def selected(self) -> tuple[str, ...]:
+        return tuple(path for path, box in self._boxes.items() if box.value and Path(path).exists())
+
+    def _start(self) -> None:
+        request = RetrainRequest(
+            sessions=self.selected(),
+            model=self.model.value,
+            inputs=self.inputs.value,
+            weighting=self.weighting.value,
+        )
+        self._previous_mse = current_test_mse(self.runtime)
+        try:
+            self.runtime.start_retrain(request)
+        except (RuntimeError, ValueError) as exc:
+            self.message.content = f"**{exc}**"
+            return
+        what = f"{request.model} {request.inputs} ({request.weighting})"
+        self.message.content = f"Training {what} on {len(request.sessions)} sessions…"
+
+    def _cancel(self) -> None:
+        if self.runtime.job is not None:
+            self.runtime.job.cancel()
+
+    def _promote(self) -> None:
+        self.runtime.promote()
+        self.message.content = "Promoted: the policy may drive (autonomous)."
+
+    def _load(self) -> None:
+        choice = self.policies.value
+        if choice == "–":
+            return
+        try:
+            self.runtime.load_policy(Path(choice))
+        except Exception as exc:  # a deleted or damaged checkpoint: say so
+            self.message.content = f"**Could not load:** {exc}"
+            return
+        self.message.content = f"Loaded `{Path(choice).name}`."
+
+    def update(self) -> None:
+        status = self.runtime.poll_retrain()
+        running = status is not None and status.state == "running"
+        if self.cancel.visible != running:
+            self.cancel.visible = running
+            self.progress.visible = running
+        if status is not None and running and status.max_epochs:
+            self.progress.value = 100.0 * status.epoch / status.max_epochs  # type: ignore[misc]
+            loss = f", loss {status.loss:.4f}" if status.loss is not None else ""
+            self.message.content = f"{status.message}{loss}, about {status.eta_s:.0f} s left"
+        elif status is not None and status.state == "done" and not self.message.content.startswith("Done"):
+            new = status.metrics.get("test_mse")
+            self.message.content = (
+                f"Done: `{Path(status.checkpoint).name}`, test MSE {_mse(new)} "
+                f"(the previous policy: {_mse(self._previous_mse)}). Loaded as the shadow candidate."
+            )
+            self.refresh_policies()
+        elif status is not None and status.state in ("failed", "cancelled"):
+            self.message.content = f"**Retrain {status.state}:** {status.message}"
+        want_promote = self.runtime.candidate
+        if self.promote.visible != want_promote:
+            self.promote.visible = want_promote
+        self.refresh_sessions()
+
+
+__all__ = ["RetrainPanel", "current_test_mse"]
