@@ -1,10 +1,10 @@
 """Retraining beside a live chair: training in its own process, and the folder of every policy trained.
 
-:class:`RetrainJob` trains in a *spawned* process with one torch thread, so the 50 Hz loop keeps its
-interpreter and its cores (torch's worker threads busy-wait; in the same process, or with every core,
-training starves the loop). The child reports each epoch through a queue (epoch, losses, ETA), can be
-cancelled at the next batch, and ends with the checkpoint saved in the :class:`PolicyRegistry` or a
-message that says what went wrong (a bad session, too few pairs).
+:class:`RetrainJob` trains in a *spawned* process with one torch thread at nice +10, so the 50 Hz
+loop keeps its interpreter and its cores (torch's worker threads busy-wait; in the same process, or
+with every core, training starves the loop). The child reports each epoch through a queue (epoch,
+losses, ETA), can be cancelled at the next batch, and ends with the checkpoint saved in the
+:class:`PolicyRegistry` or a message that says what went wrong (a bad session, too few pairs).
 
 :class:`PolicyRegistry` is a folder with one checkpoint directory per trained policy and an
 ``index.json`` listing name, time, sessions, settings and offline metrics, so any earlier policy can
@@ -13,8 +13,10 @@ be picked again.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import multiprocessing
+import os
 import queue
 import re
 import time
@@ -49,6 +51,8 @@ class RetrainStatus:
 
 def _child(request: RetrainRequest, out: str, events: Any, cancel: Any) -> None:
     """The training process: train, save, report (never raises: every outcome is a message)."""
+    with contextlib.suppress(OSError):
+        os.nice(10)  # the chair's loop and UI come first; training takes what is left
     try:
         from trainer.checkpoint import save_checkpoint
         from trainer.config import TrainConfig

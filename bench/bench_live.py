@@ -14,7 +14,8 @@ Chromium (headless, software WebGL) driven by Playwright on the same 2-core mach
 2. **Loop lateness at 50 Hz** with one browser showing the viser UI (scene at 25 Hz, status, plots),
    the teleop panel driving and the session recording; then the same with an LSTM-RA policy predicting
    in shadow mode, whose step time is reported too (issue 3's target: p99 ≤ 0.5 ms while the loop,
-   recorder and UI run). Peer: the same loop, recording, with no UI and no browser. Target p99 ≤ 2 ms.
+   recorder and UI run); then the same while an LSTM retrain runs in its child process (issue 6).
+   Peer: the same loop, recording, with no UI and no browser. Target p99 ≤ 2 ms.
 3. **Memory** (``--memory-minutes``, 0 to skip): this process's resident size sampled every 30 s
    over a real-time session with the browser connected, driving on and off and recording. Target: no
    growth beyond 50 MB after the first minute.
@@ -171,9 +172,13 @@ def bench_latency(browser: Any, sessions: Path, presses: int) -> None:
 
 
 def _lateness(
-    seconds: float, sessions: Path, browser: Any | None, policy: Path | None = None
+    seconds: float,
+    sessions: Path,
+    browser: Any | None,
+    policy: Path | None = None,
+    retrain_on: Path | None = None,
 ) -> dict[str, float]:
-    runtime = LiveRuntime(LiveConfig(sessions=sessions, scenario="random"))
+    runtime = LiveRuntime(LiveConfig(sessions=sessions, policies=sessions / "policies", scenario="random"))
     ui = LiveUI(runtime, UiConfig(port=0)) if browser is not None else None
     if ui is not None:
         ui.start()
@@ -197,9 +202,19 @@ def _lateness(
             frame.locator("#status").filter(has_text="connected").wait_for(timeout=30_000)
             frame.locator("#readout").click()
             page.keyboard.down("w")
+        job = None
+        if retrain_on is not None:  # an LSTM retrain in its child process, the whole minute long
+            from app.retrain import RetrainRequest
+
+            job = runtime.start_retrain(RetrainRequest(sessions=(str(retrain_on),), model="lstm", epochs=500))
+            _wait(lambda: job.poll().epoch >= 1, 120.0)
         runtime.loop.stats.lateness_s.clear()
         cpu0, wall0 = time.process_time(), time.perf_counter()
-        time.sleep(seconds)
+        end = time.monotonic() + seconds
+        while time.monotonic() < end and (job is None or job.poll().state == "running"):
+            time.sleep(0.05)  # with a retrain: measure while it runs (early stopping may end it sooner)
+        if job is not None and job.poll().state == "running":
+            job.cancel()
         cpu = (time.process_time() - cpu0) / (time.perf_counter() - wall0)
         late = np.asarray(runtime.loop.stats.lateness_s) * 1e3
         if page is not None:
@@ -232,13 +247,17 @@ def bench_lateness(browser: Any, sessions: Path, seconds: float) -> None:
         ("peer: loop + recorder, no UI, no browser", _lateness(seconds, sessions, None)),
         ("viser UI + browser driving + recording", _lateness(seconds, sessions, browser)),
         ("… + LSTM-RA policy in shadow mode", _lateness(seconds, sessions, browser, policy)),
+        (
+            "… + an LSTM retrain running (child process, 1 thread, nice 10)",
+            _lateness(seconds, sessions, browser, policy, retrain_on=sessions / "demo.mcap"),
+        ),
     ]
     for name, r in rows:
         print(
             f"| {name} | {r['p50']:.3f} | {r['p99']:.3f} | {r['max']:.2f} | {r['ticks']:.0f} | "
             f"{r['skipped']:.0f} | {r['cpu']:.1f} |"
         )
-    r = rows[-1][1]
+    r = rows[2][1]
     print(
         f"\nLSTM-RA policy step on the loop thread, UI + browser + recording: "
         f"p50 {r['step_p50_us']:.0f} µs, p99 {r['step_p99_us']:.0f} µs (target p99 ≤ 500 µs)"
