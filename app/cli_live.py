@@ -46,6 +46,8 @@ def _common(p: argparse.ArgumentParser) -> None:
         metavar="DIR",
         help="where retrained policies are kept (default ./policies)",
     )
+    p.add_argument("--scenario", default="random", help="the simulated leader's path (default random)")
+    p.add_argument("--seed", type=non_negative_int, default=0, help="the simulation's seed")
 
 
 def add_parsers(sub: Any) -> None:
@@ -57,8 +59,6 @@ def add_parsers(sub: Any) -> None:
         "browser (keys, touch joystick or gamepad), record sessions, try policies. Ctrl-C stops.",
     )
     _common(demo)
-    demo.add_argument("--scenario", default="random", help="leader path (default random)")
-    demo.add_argument("--seed", type=non_negative_int, default=0)
     run = sub.add_parser(
         "run",
         help="serve the live UI over real or simulated radios and base",
@@ -66,10 +66,8 @@ def add_parsers(sub: Any) -> None:
         "UI and recording with no chair attached.",
     )
     _common(run)
-    run.add_argument("--uwb", default="sim", help="sim (serial radios: see docs/hardware.md)")
+    run.add_argument("--uwb", default="sim", help="sim (serial radio drivers are not in this build)")
     run.add_argument("--base", default="sim", help="sim or none")
-    run.add_argument("--scenario", default="random", help="the simulated leader's path (with --uwb sim)")
-    run.add_argument("--seed", type=non_negative_int, default=0)
     run.add_argument(
         "--duration",
         type=positive_float,
