@@ -38,12 +38,12 @@ from app.controllers.base import Controller
 from app.controllers.baseline import BaselineConfig, BaselineController
 from app.evaluation.shadow import ShadowTracker, TimedController
 from app.loop import ControlLoop, LoopStats, TickSink
-from app.ports import Base, GroundTruthSource, UwbSource
-from app.recording import RecordingControl, session_filename
+from app.ports import Base
+from app.recording import RecordingControl, free_path, timestamped_stem
 from app.replay_buffer import TickRing
 from app.retrain import PolicyRegistry, RetrainJob, RetrainRequest, RetrainStatus
 from app.safety import SafetyConfig, SafetyLayer
-from app.sim.geometry import DEFAULT_MOUNTS, RadioMount
+from app.sim.geometry import RadioMount
 from app.sim.world import SimBase, SimConfig, SimUwbSource, SimWorld
 from app.teleop import TeleopHub
 from recorder.model import Command, Mode
@@ -128,17 +128,10 @@ class LiveRuntime:
 
     def __init__(self, config: LiveConfig, clock: Clock | None = None) -> None:
         self.config = config
-        self.world: SimWorld | None = None
-        self.mounts: tuple[RadioMount, RadioMount] = DEFAULT_MOUNTS
-        uwb: UwbSource
-        base: Base
-        truth: GroundTruthSource | None = None
         self.sim_config = SimConfig(scenario=config.scenario, seed=config.seed, duration_s=config.duration_s)
         self.world = SimWorld(self.sim_config)
-        self.mounts = self.sim_config.radios
-        uwb = SimUwbSource(self.world)
-        truth = self.world
-        base = SimBase(self.world) if config.base == "sim" else NullBase()
+        self.mounts: tuple[RadioMount, RadioMount] = self.sim_config.radios
+        base: Base = SimBase(self.world) if config.base == "sim" else NullBase()
         self.shadow = ShadowTracker()
         """Shadow figures since the policy was loaded (what the UI shows), with its step latency."""
         self.policy_dir: Path | None = None
@@ -151,12 +144,12 @@ class LiveRuntime:
             policy = TimedController(self._load(config.policy), self.shadow)
         self.loop = ControlLoop(
             clock=clock or RealTimeClock(),
-            uwb=uwb,
+            uwb=SimUwbSource(self.world),
             base=base,
             human=self.hub,
             policy=policy,
             baseline=BaselineController(config.baseline),
-            ground_truth=truth,
+            ground_truth=self.world,
             safety=SafetyLayer(config.safety),
             mode=Mode.MANUAL,
         )
@@ -283,10 +276,7 @@ class LiveRuntime:
     def save_last(self, name: str = "") -> Path:
         """Write the last 60 s of ticks as a session in the sessions folder; returns its path."""
         self.config.sessions.mkdir(parents=True, exist_ok=True)
-        started = time.time()
-        path = self.config.sessions / session_filename(name or "last-60s", started)
-        while path.exists():
-            path = path.with_name(f"{path.stem}-1.mcap")
+        path = free_path(self.config.sessions, timestamped_stem(name or "last-60s", time.time()), ".mcap")
         self.ring.save(path, {**self.session_metadata(), "session_name": name or path.stem})
         return path
 

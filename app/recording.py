@@ -50,10 +50,25 @@ def attach_checkpoint(writer: SessionWriter, folder: Path) -> None:
             writer.add_attachment(f"policy/{file.name}", file.read_bytes(), media)
 
 
+def timestamped_stem(name: str, started: float, default: str = "session") -> str:
+    """``<name>-YYYYmmdd-HHMMSS`` with the name reduced to safe characters (``default`` if none remain)."""
+    slug = re.sub(r"[^A-Za-z0-9_.-]+", "-", name.strip()).strip("-.") or default
+    return f"{slug[:60]}-{time.strftime('%Y%m%d-%H%M%S', time.localtime(started))}"
+
+
 def session_filename(name: str, started: float) -> str:
     """``<name>-YYYYmmdd-HHMMSS.mcap`` with the name reduced to safe characters."""
-    slug = re.sub(r"[^A-Za-z0-9_.-]+", "-", name.strip()).strip("-.") or "session"
-    return f"{slug[:60]}-{time.strftime('%Y%m%d-%H%M%S', time.localtime(started))}.mcap"
+    return timestamped_stem(name, started) + ".mcap"
+
+
+def free_path(folder: Path, stem: str, suffix: str = "") -> Path:
+    """``folder/<stem><suffix>``, or ``<stem>-2<suffix>``, ``-3``... if that is taken: never overwrite."""
+    path = folder / f"{stem}{suffix}"
+    n = 1
+    while path.exists():
+        n += 1
+        path = folder / f"{stem}-{n}{suffix}"
+    return path
 
 
 class RecordingControl:
@@ -102,11 +117,7 @@ class RecordingControl:
                 raise RuntimeError(f"already recording {self._writer.path}")
             self.folder.mkdir(parents=True, exist_ok=True)
             started = time.time()
-            path = self.folder / session_filename(name, started)
-            n = 1
-            while path.exists():
-                n += 1
-                path = path.with_name(f"{path.stem}-{n}.mcap")
+            path = free_path(self.folder, timestamped_stem(name, started), ".mcap")
             metadata = {**self._metadata(), "session_name": name or path.stem, "operator_notes": notes}
             writer = SessionWriter(path, metadata)
             policy = self._policy_dir()
@@ -154,4 +165,12 @@ class RecordingControl:
             return session
 
 
-__all__ = ["SHADOW_RECORD", "RecordedSession", "RecordingControl", "attach_checkpoint", "session_filename"]
+__all__ = [
+    "SHADOW_RECORD",
+    "RecordedSession",
+    "RecordingControl",
+    "attach_checkpoint",
+    "free_path",
+    "session_filename",
+    "timestamped_stem",
+]

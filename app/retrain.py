@@ -18,11 +18,12 @@ import json
 import multiprocessing
 import os
 import queue
-import re
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
+
+from app.recording import free_path, timestamped_stem
 
 
 @dataclass(frozen=True)
@@ -147,14 +148,9 @@ class PolicyRegistry:
         self.folder = folder
 
     def new_path(self, name: str) -> Path:
+        """A new checkpoint folder ``<name>-YYYYmmdd-HHMMSS`` (never an existing one)."""
         self.folder.mkdir(parents=True, exist_ok=True)
-        slug = re.sub(r"[^A-Za-z0-9_.-]+", "-", name.strip()).strip("-.") or "policy"
-        path = self.folder / f"{slug[:40]}-{time.strftime('%Y%m%d-%H%M%S')}"
-        n = 1
-        while path.exists():
-            n += 1
-            path = path.with_name(f"{path.name}-{n}")
-        return path
+        return free_path(self.folder, timestamped_stem(name, time.time(), default="policy"))
 
     def entries(self) -> list[dict[str, Any]]:
         index = self.folder / "index.json"

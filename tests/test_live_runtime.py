@@ -260,3 +260,17 @@ def test_a_shadow_recording_attaches_the_policy_and_records_its_figures(tmp_path
     assert read_attachment(path, "policy/checkpoint.json").data.startswith(b"{")
     offline = shadow_session(arrays, PolicyController.load(checkpoint))
     assert offline.compared == live.compared and offline.mae_v == pytest.approx(live.mae_v, rel=1e-9)
+
+
+def test_free_path_never_reuses_a_name(tmp_path: Path) -> None:
+    from app.recording import free_path
+
+    first = free_path(tmp_path, "walk", ".mcap")
+    first.write_bytes(b"")
+    second = free_path(tmp_path, "walk", ".mcap")
+    second.write_bytes(b"")
+    assert (first.name, second.name, free_path(tmp_path, "walk", ".mcap").name) == (
+        "walk.mcap",
+        "walk-2.mcap",
+        "walk-3.mcap",
+    )
