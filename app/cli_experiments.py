@@ -109,7 +109,13 @@ def add_parsers(sub: Any) -> None:
     dg.add_argument("--out", type=Path, required=True, metavar="DIR")
     dg.add_argument("--demo-seconds", type=positive_float, default=30.0)
     dg.add_argument("--round-seconds", type=positive_float, default=120.0)
+    dg.add_argument(
+        "--perturb", action="store_true", help="DART-perturbed demonstrations for the weak policy"
+    )
     dg.add_argument("--seeds", type=seed_list, default=(0, 1, 2), metavar="0,1,2")
+    dg.add_argument(
+        "--train-seeds", type=seed_list, default=(0, 1, 2), metavar="0,1,2", help="one replicate per seed"
+    )
     dg.add_argument("--epochs", type=positive_int, default=None, help="cap on epochs (quick looks)")
     add_json(dg)
 
@@ -180,10 +186,12 @@ def cmd_dagger(args: argparse.Namespace) -> int:
         out=args.out,
         demo_s=args.demo_seconds,
         round_s=args.round_seconds,
+        perturb=args.perturb,
         seeds=args.seeds,
+        train_seeds=args.train_seeds,
         epochs=args.epochs,
     )
-    steps = 2 + len(config.round_seeds) + len(config.weightings)
+    steps = 4 * len(config.train_seeds)
     with _step_bar(steps, "step") as step:
         report = run_dagger(config, on_step=step)
     emit(args, report, format_dagger(report) + f"\nwrote {args.out / 'dagger.md'} and dagger.json")

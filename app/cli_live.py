@@ -48,6 +48,13 @@ def _common(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--scenario", default="random", help="the simulated leader's path (default random)")
     p.add_argument("--seed", type=non_negative_int, default=0, help="the simulation's seed")
+    p.add_argument(
+        "--operator",
+        choices=("browser", "simulated"),
+        default="browser",
+        help="simulated: with nobody holding the deadman the simulator's operator drives like the "
+        "demonstrator, and takes over from a policy that errs (default: browser)",
+    )
 
 
 def add_parsers(sub: Any) -> None:
@@ -90,6 +97,7 @@ def cmd_live(args: argparse.Namespace) -> int:
             sessions=args.sessions,
             policies=args.policies,
             policy=args.policy,
+            operator=args.operator,
         )
     except ValueError as exc:
         raise BadInputError(str(exc)) from None

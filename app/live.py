@@ -43,7 +43,10 @@ from app.recording import RecordingControl, free_path, timestamped_stem
 from app.replay_buffer import TickRing
 from app.retrain import PolicyRegistry, RetrainJob, RetrainRequest, RetrainStatus
 from app.safety import SafetyConfig, SafetyLayer
+from app.sim.demonstrator import Demonstrator, DemonstratorConfig
 from app.sim.geometry import RadioMount
+from app.sim.operator import SimulatedOperator
+from app.sim.takeover import TakeoverConfig, TakeoverSupervisor
 from app.sim.world import SimBase, SimConfig, SimUwbSource, SimWorld
 from app.teleop import TeleopHub
 from recorder.model import Command, Mode
@@ -107,6 +110,9 @@ class LiveConfig:
     baseline: BaselineConfig = field(default_factory=BaselineConfig)
     realtime_priority: int = 10
     """``SCHED_FIFO`` priority asked for the loop thread (0: do not ask)."""
+    operator: str = "browser"
+    """``browser``: only people in browsers drive. ``simulated`` (simulator only): the simulated
+    operator (:mod:`app.sim.operator`) drives when nobody holds the deadman, and supervises policies."""
 
     def __post_init__(self) -> None:
         if self.uwb != "sim":
@@ -121,6 +127,10 @@ class LiveConfig:
             )
         if not self.duration_s > 0:
             raise ValueError(f"duration must be > 0 s, got {self.duration_s}")
+        if self.operator not in ("browser", "simulated"):
+            raise ValueError(f"--operator {self.operator!r}: expected 'browser' or 'simulated'")
+        if self.operator == "simulated" and self.base != "sim":
+            raise ValueError("--operator simulated drives the simulated chair: it needs --base sim")
 
 
 class LiveRuntime:
@@ -138,6 +148,11 @@ class LiveRuntime:
         self.hub = TeleopHub(
             v_limit=config.safety.v_max, omega_limit=config.safety.omega_max, on_estop=self.estop
         )
+        self.supervisor: TakeoverSupervisor | None = None
+        """The simulated operator's supervision (``operator="simulated"``): its takeover count."""
+        if config.operator == "simulated":
+            demonstrator = Demonstrator(DemonstratorConfig(), self.mounts)
+            self.supervisor = TakeoverSupervisor(demonstrator, self.world, TakeoverConfig())
         self.policy_name = ""
         policy: Controller | None = None
         if config.policy is not None:
@@ -146,7 +161,13 @@ class LiveRuntime:
             clock=clock or RealTimeClock(),
             uwb=SimUwbSource(self.world),
             base=base,
-            human=self.hub,
+            human=(
+                self.hub
+                if self.supervisor is None
+                else SimulatedOperator(
+                    self.hub, self.supervisor, lambda: self.loop.mode, lambda: self.loop.arbiter.takeover
+                )
+            ),
             policy=policy,
             baseline=BaselineController(config.baseline),
             ground_truth=self.world,
@@ -154,6 +175,8 @@ class LiveRuntime:
             mode=Mode.MANUAL,
         )
         self.loop.stats = LoopStats(lateness_window=LATENESS_WINDOW)
+        if self.supervisor is not None:
+            self.supervisor.bind(self.loop.request_resume)
         self.recording = RecordingControl(
             self.loop, config.sessions, self.session_metadata, lambda: self.policy_dir
         )

@@ -1,8 +1,9 @@
 """Retraining beside a live chair: training in its own process, and the folder of every policy trained.
 
-:class:`RetrainJob` trains in a *spawned* process with one torch thread at nice +10, so the 50 Hz
-loop keeps its interpreter and its cores (torch's worker threads busy-wait; in the same process, or
-with every core, training starves the loop). The child reports each epoch through a queue (epoch,
+:class:`RetrainJob` trains in a *spawned* process with one torch thread under ``SCHED_IDLE``, so the
+50 Hz loop keeps its interpreter and its cores (torch's worker threads busy-wait; in the same
+process, or with every core, training starves the loop; at nice +10 it still cost the loop ticks,
+see :func:`yield_cpu`). The child reports each epoch through a queue (epoch,
 losses, ETA), can be cancelled at the next batch, and ends with the checkpoint saved in the
 :class:`PolicyRegistry` or a message that says what went wrong (a bad session, too few pairs).
 
@@ -48,12 +49,34 @@ class RetrainStatus:
     message: str = ""
     checkpoint: str = ""
     metrics: dict[str, Any] = field(default_factory=dict)
+    by_source: dict[str, Any] = field(default_factory=dict)
+    """Pairs and weight per source (demonstration, intervention, policy) the policy was trained on."""
+
+
+def yield_cpu() -> str:
+    """Put the calling process last in line for the CPU; returns what the kernel granted, in words.
+
+    ``SCHED_IDLE`` (Linux, no privileges needed) runs it only on what the loop, the UI and a browser
+    leave over. ``nice`` alone is not enough on two cores: a nice +10 process still takes about a tenth
+    of a core from a normal one, and when the UI thread holding the GIL is the one waiting for a core,
+    the loop thread waits behind it for the GIL.
+    """
+    try:
+        # every thread there is (the interpreter may have started some); later ones inherit it
+        threads = [int(t) for t in os.listdir("/proc/self/task")] if os.path.isdir("/proc/self/task") else [0]
+        for thread in threads:
+            with contextlib.suppress(ProcessLookupError):  # it ended meanwhile
+                os.sched_setscheduler(thread, os.SCHED_IDLE, os.sched_param(0))
+        return "SCHED_IDLE"
+    except (OSError, AttributeError):
+        with contextlib.suppress(OSError):
+            os.nice(19)
+        return "nice 19"
 
 
 def _child(request: RetrainRequest, out: str, events: Any, cancel: Any) -> None:
     """The training process: train, save, report (never raises: every outcome is a message)."""
-    with contextlib.suppress(OSError):
-        os.nice(10)  # the chair's loop and UI come first; training takes what is left
+    yield_cpu()  # before torch starts its threads: they inherit it
     try:
         from trainer.checkpoint import save_checkpoint
         from trainer.config import TrainConfig
@@ -78,7 +101,8 @@ def _child(request: RetrainRequest, out: str, events: Any, cancel: Any) -> None:
             events.put({"type": "cancelled"})
             return
         save_checkpoint(result, Path(out))
-        events.put({"type": "done", "checkpoint": out, "metrics": result.metrics()})
+        by_source = result.data.get("by_source", {})
+        events.put({"type": "done", "checkpoint": out, "metrics": result.metrics(), "by_source": by_source})
     except Exception as exc:  # a bad session, too few pairs, a full disk: say it, do not crash the UI
         events.put({"type": "failed", "message": f"{type(exc).__name__}: {exc}"})
 
@@ -98,6 +122,11 @@ class RetrainJob:
         self.status = RetrainStatus(state="running", message="starting")
         self.started = time.time()
         self._process.start()
+
+    @property
+    def pid(self) -> int | None:
+        """The training process's id (``None`` before it started)."""
+        return self._process.pid
 
     def cancel(self) -> None:
         self._cancel.set()
@@ -127,6 +156,7 @@ class RetrainJob:
             s.message = f"epoch {s.epoch}/{s.max_epochs}"
         elif kind == "done":
             s.state, s.checkpoint, s.metrics = "done", event["checkpoint"], event["metrics"]
+            s.by_source = event.get("by_source", {})
             s.message = "trained"
         elif kind == "cancelled":
             s.state, s.message = "cancelled", "cancelled"
@@ -169,6 +199,7 @@ class PolicyRegistry:
             "time": time.strftime("%Y-%m-%d %H:%M:%S"),
             "request": asdict(request),
             "metrics": status.metrics,
+            "by_source": status.by_source,
         }
         entries = [*self.entries(), entry]
         tmp = self.folder / "index.json.tmp"
@@ -190,4 +221,4 @@ def todays_sessions(folder: Path) -> list[Path]:
     return sorted(found, key=lambda p: p.stat().st_mtime)
 
 
-__all__ = ["PolicyRegistry", "RetrainJob", "RetrainRequest", "RetrainStatus", "todays_sessions"]
+__all__ = ["PolicyRegistry", "RetrainJob", "RetrainRequest", "RetrainStatus", "todays_sessions", "yield_cpu"]

@@ -12,9 +12,19 @@ from app.ui.server import LiveUI, UiConfig
 
 
 @contextmanager
-def live_chair(sessions: Path, *, host: str = "127.0.0.1", token: str | None = None) -> Iterator[LiveUI]:
+def live_chair(
+    sessions: Path,
+    *,
+    host: str = "127.0.0.1",
+    token: str | None = None,
+    operator: str = "browser",
+    scenario: str = "line",
+) -> Iterator[LiveUI]:
     """Start a simulated chair with its UI on a free port of ``host``; stop everything after."""
-    runtime = LiveRuntime(LiveConfig(sessions=sessions, policies=sessions / "policies", scenario="line"))
+    config = LiveConfig(
+        sessions=sessions, policies=sessions / "policies", scenario=scenario, operator=operator
+    )
+    runtime = LiveRuntime(config)
     ui = LiveUI(runtime, UiConfig(host=host, port=0, token=token))
     ui.start()
     runtime.start()

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from app.ui.server import LiveUI
-from recorder.model import TickFlag
+from recorder.model import Mode, TickFlag
 from recorder.reader import read_session
 from tests.browser import chromium, require_browser
 from tests.live_helpers import live_chair, wait_until
@@ -236,27 +236,86 @@ def test_gamepad_drives_only_while_the_deadman_is_held(browser: Any, tmp_path: P
         page.close()
 
 
-def test_retrain_from_the_ui_loads_a_shadow_candidate_then_promote(browser: Any, tmp_path: Path) -> None:
-    from app.simulate import SimulateConfig, run_simulation
-    from recorder.model import Mode
+def _choose(page: Any, label: str, option: str) -> None:
+    """Pick ``option`` in the viser dropdown labelled ``label``, as a person does."""
+    page.locator("input.mantine-Select-input").and_(page.get_by_label(label, exact=True)).click()
+    page.get_by_role("option", name=option, exact=True).click()
 
-    # the synthetic demonstrator as "the human": today's demonstration in the sessions folder
-    run_simulation(
-        SimulateConfig(out=tmp_path / "demo.mcap", scenario="random", controller="expert", duration_s=30)
-    )
-    with live_chair(tmp_path) as ui:
-        page, _ = _open_ui(browser, ui)
+
+def _retrain(page: Any, ui: LiveUI, weighting: str) -> dict[str, Any]:
+    """Pick the weighting, click Retrain, see the progress, wait for the candidate; its registry entry."""
+    before = len(ui.runtime.registry.entries())
+    _choose(page, "Weighting", weighting)
+    page.get_by_role("button", name="Retrain").click()
+    page.get_by_text("epoch").first.wait_for(timeout=60_000)  # progress from the child process
+    page.get_by_text("Loaded as the shadow candidate").wait_for(timeout=180_000)
+    assert wait_until(lambda: len(ui.runtime.registry.entries()) == before + 1, 5.0)
+    assert wait_until(lambda: ui.runtime.loop.mode is Mode.SHADOW, 5.0)
+    assert ui.runtime.candidate and ui.runtime.has_policy
+    return ui.runtime.registry.entries()[-1]
+
+
+def test_end_to_end_demo_retrain_shadow_autonomous_takeover_weighted_retrain(
+    browser: Any, tmp_path: Path
+) -> None:
+    """Issue 6's loop in the browser, the simulated operator (the synthetic demonstrator) as the human."""
+    with live_chair(tmp_path, operator="simulated", scenario="random") as ui:
+        page, frame = _open_ui(browser, ui)
+        runtime = ui.runtime
+        # 1. record a demonstration: nobody at the keyboard, the simulated operator drives
+        page.get_by_role("button", name="Start recording").click()
+        assert wait_until(lambda: runtime.recording.recording, 5.0)
+        time.sleep(25.0)
+        page.get_by_role("button", name="Stop recording").click()
+        assert wait_until(lambda: not runtime.recording.recording, 5.0)
+        demo = runtime.recording.sessions[-1].path
+        assert np.abs(read_session(demo).human[:, 0]).max() > 0.3
+
+        # 2. one click: the first policy, shown in shadow, cannot drive before it is promoted
         page.get_by_text("Retrain", exact=True).first.click()  # open the folder
-        page.get_by_role("button", name="Retrain").click()
-        page.get_by_text("epoch").first.wait_for(timeout=60_000)  # progress from the child process
-        page.get_by_text("Loaded as the shadow candidate").wait_for(timeout=120_000)
-        assert wait_until(lambda: ui.runtime.loop.mode is Mode.SHADOW, 5.0)
-        assert ui.runtime.candidate and ui.runtime.has_policy
+        first = _retrain(page, ui, "none")
+        assert first["request"]["sessions"] == [str(demo)]
+        assert first["by_source"]["intervention"]["used"] == 0
+        page.get_by_text("agreement").first.wait_for(timeout=10_000)  # the live shadow figures
         with pytest.raises(ValueError, match="promote"):
-            ui.runtime.request_mode(Mode.AUTONOMOUS)
+            runtime.request_mode(Mode.AUTONOMOUS)
         page.get_by_role("button", name="Promote to drive").click()
-        assert wait_until(lambda: not ui.runtime.candidate, 5.0)
-        ui.runtime.request_mode(Mode.AUTONOMOUS)
-        assert wait_until(lambda: ui.runtime.loop.mode is Mode.AUTONOMOUS, 5.0)
-        assert len(ui.runtime.registry.entries()) == 1
+        assert wait_until(lambda: not runtime.candidate, 5.0)
+
+        # 3. autonomous, recorded; inject a takeover from the keyboard, let go, resume
+        page.get_by_role("button", name="Start recording").click()
+        assert wait_until(lambda: runtime.recording.recording, 5.0)
+        _choose(page, "Mode", "autonomous")
+        assert wait_until(lambda: runtime.loop.mode is Mode.AUTONOMOUS, 5.0)
+        time.sleep(2.0)
+        frame.locator("#readout").click()
+        page.keyboard.down("a")  # turn: beyond the dead zone, the operator takes over on that tick
+        assert wait_until(lambda: runtime.loop.arbiter.takeover, 2.0)
+        time.sleep(1.0)
+        page.keyboard.up("a")
+        assert wait_until(lambda: _driver_name(ui) is not None and runtime.hub.last_seq() is None, 2.0)
+        page.get_by_role("button", name="Resume policy").click()
+        assert wait_until(lambda: not runtime.loop.arbiter.takeover, 10.0)
+        time.sleep(6.0)
+        page.get_by_role("button", name="Stop recording").click()
+        assert wait_until(lambda: not runtime.recording.recording, 5.0)
+        driven = runtime.recording.sessions[-1].path
+        arrays = read_session(driven)
+        assert arrays.intervention.sum() >= 40  # at least the second of the keyboard takeover
+        kinds = [e.kind.name for e in arrays.events]
+        assert "TAKEOVER" in kinds and "RESUME" in kinds
+        assert np.isfinite(arrays.controller[arrays.intervention]).all()  # the prediction beside
+
+        # 4. retrain on both with IWR: the interventions weigh as much as all the demonstrations
+        box = page.get_by_label(driven.name, exact=True)  # the new session is listed, ticked
+        box.wait_for(timeout=10_000)
+        assert box.is_checked()
+        second = _retrain(page, ui, "iwr")
+        assert second["request"]["weighting"] == "iwr"
+        assert set(second["request"]["sessions"]) == {str(demo), str(driven)}
+        sources = second["by_source"]
+        assert sources["intervention"]["used"] >= 40
+        assert sources["intervention"]["weight_share"] == pytest.approx(0.5)
+        assert sources["demonstration"]["weight_share"] == pytest.approx(0.5)
+        page.get_by_text("interventions carry").wait_for(timeout=5_000)
         page.close()

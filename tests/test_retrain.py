@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 from typing import Any
@@ -43,6 +44,8 @@ def test_a_job_trains_in_a_child_process_and_reports_progress(demo: Path, tmp_pa
     assert listed["request"]["model"] == "mlp" and listed["request"]["sessions"] == [str(demo)]
     assert listed["metrics"]["test_mse"] == pytest.approx(status.metrics["test_mse"])
     assert entry["name"].startswith("first-")
+    assert listed["by_source"]["demonstration"]["used"] > 0
+    assert listed["by_source"]["intervention"]["used"] == 0
 
 
 def test_a_job_can_be_cancelled(demo: Path, tmp_path: Path) -> None:
@@ -50,6 +53,10 @@ def test_a_job_can_be_cancelled(demo: Path, tmp_path: Path) -> None:
     deadline = time.monotonic() + 120
     while job.poll().epoch < 1 and job.status.state == "running" and time.monotonic() < deadline:
         time.sleep(0.05)
+    # every thread of the training process runs under SCHED_IDLE: the loop and the UI come first
+    assert job.pid is not None
+    threads = [int(t) for t in os.listdir(f"/proc/{job.pid}/task")]
+    assert {os.sched_getscheduler(t) for t in threads} == {os.SCHED_IDLE}
     job.cancel()
     assert job.wait(60).state == "cancelled"
     assert not (tmp_path / "ckpt").exists()

@@ -120,6 +120,7 @@ def test_dagger_experiment_writes_its_table(tmp_path: Path) -> None:
         demo_s=12.0,
         round_s=15.0,
         round_seeds=(11,),
+        train_seeds=(0, 1),
         seeds=(0,),
         experiments=("line",),
         epochs=1,
@@ -129,7 +130,13 @@ def test_dagger_experiment_writes_its_table(tmp_path: Path) -> None:
     assert list(report["rows"]) == expected
     for figures in report["rows"].values():
         assert np.isfinite(figures["line"]["angle_mae_deg"])
-    assert report["rounds"][0]["ticks"] == 750
+    assert [r["train_seed"] for r in report["replicates"]] == [0, 1]
+    assert report["replicates"][1]["rounds"][0]["ticks"] == 750
+    # the pooled row holds both replicates' runs
+    assert report["rows"]["+1 round, iwr"]["line"]["runs"] == 2
+    pooled = report["rows"]["weak (12 s of demos)"]["line"]["angle_mae_deg"]
+    per_seed = [r["rows"]["weak (12 s of demos)"]["line"]["angle_mae_deg"] for r in report["replicates"]]
+    assert pooled == pytest.approx(np.mean(per_seed))
     table = (tmp_path / "dagger.md").read_text()
-    assert "| +1 round, sirius |" in table
-    assert (tmp_path / "policies" / "dagger-iwr" / "checkpoint.json").exists()
+    assert "| +1 round, sirius |" in table and "Training seed 1:" in table
+    assert (tmp_path / "seed1" / "policies" / "dagger-iwr" / "checkpoint.json").exists()

@@ -28,6 +28,7 @@ from recorder.model import TICK_PERIOD_S, Mode
 
 DEMO, INTERVENTION, POLICY = 0, 1, 2
 """Pair sources."""
+SOURCE_NAMES = {"demonstration": DEMO, "intervention": INTERVENTION, "policy": POLICY}
 PAIR_REASONS = ("not_human_driven", "no_human_command", "stale_human_command", "nonfinite_command")
 """Why a tick is not a pair although its observation may be fine (checked before the observation's)."""
 
@@ -100,4 +101,12 @@ def _until_intervention(arrays: SessionArrays) -> F64:
     return out
 
 
-__all__ = ["DEMO", "INTERVENTION", "PAIR_REASONS", "POLICY", "PairCandidates", "pair_candidates"]
+__all__ = [
+    "DEMO",
+    "INTERVENTION",
+    "PAIR_REASONS",
+    "POLICY",
+    "SOURCE_NAMES",
+    "PairCandidates",
+    "pair_candidates",
+]

@@ -37,6 +37,7 @@ from trainer.dataset import Dataset, build_dataset
 from trainer.errors import DatasetError
 from trainer.features import mirror_features, mirror_targets
 from trainer.normalization import Normalization
+from trainer.pairs import F64, SOURCE_NAMES
 from trainer.policies.base import Tensors
 from trainer.progress import Progress, ProgressCallback
 from trainer.split import Split, chronological_split, random_split
@@ -250,7 +251,7 @@ def train_on(
         stopped_early=bool(log.get("stopped_early", False)),
         diverged=bool(log.get("diverged", False)),
         mirrored=mirrored,
-        data=data_summary(dataset, split),
+        data=data_summary(dataset, split, weights),
         fit_info=info,
     )
 
@@ -336,8 +337,9 @@ def _fit_model(
     return tensors, log.__dict__.copy(), {"n_fit": len(xn)}
 
 
-def data_summary(dataset: Dataset, split: Split) -> dict[str, Any]:
-    """Per session: path, name, ticks, pairs, train/test pairs, drops; overall: the following distance."""
+def data_summary(dataset: Dataset, split: Split, weights: F64 | None = None) -> dict[str, Any]:
+    """Per session: path, name, ticks, pairs, train/test pairs, drops; overall: the following distance,
+    and per source of pairs (demonstration, intervention, policy) how many and their weight."""
     sessions = []
     for i, s in enumerate(dataset.sessions):
         report = s.report.as_dict()
@@ -351,9 +353,26 @@ def data_summary(dataset: Dataset, split: Split) -> dict[str, Any]:
         "ticks": sum(s.report.ticks for s in dataset.sessions),
         "pairs": len(dataset),
         "dropped": dataset.dropped(),
+        "by_source": _by_source(dataset, weights),
         "mean_following_distance_m": distance if math.isfinite(distance) else None,
         "mean_true_following_distance_m": true_distance if math.isfinite(true_distance) else None,
     }
+
+
+def _by_source(dataset: Dataset, weights: F64 | None) -> dict[str, dict[str, float]]:
+    """Pairs and weights per source: how much the interventions counted (see trainer.weighting)."""
+    w = np.ones(len(dataset)) if weights is None else weights
+    out: dict[str, dict[str, float]] = {}
+    for name, code in SOURCE_NAMES.items():
+        rows = dataset.source == code
+        used = rows & (w > 0)
+        out[name] = {
+            "pairs": int(rows.sum()),
+            "used": int(used.sum()),
+            "mean_weight": float(w[used].mean()) if used.any() else 0.0,
+            "weight_share": float(w[used].sum() / w.sum()) if w.sum() > 0 else 0.0,
+        }
+    return out
 
 
 __all__ = ["TrainResult", "data_summary", "train", "train_on"]

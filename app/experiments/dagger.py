@@ -2,17 +2,23 @@
 
 ``followme dagger --out DIR``:
 
-1. records a short demonstration (30 s of the ``random`` drive, DART-perturbed, the demonstrator as
-   the human) and trains a *weak* LSTM-RA policy on it;
+1. records a short demonstration (30 s of the ``random`` drive, the demonstrator as the human; plain
+   behaviour cloning by default, so that the weak policy has seen no recoveries) and trains a *weak*
+   LSTM-RA policy on it;
 2. lets that policy drive ``random`` paths (``round_s`` seconds, other seeds than the demonstration's)
    in ``autonomous`` mode while the simulated operator (:mod:`app.sim.takeover`) takes over whenever
    it errs: the session records the interventions, with the policy's prediction beside each;
 3. retrains on demonstration + round with each weighting (``none``, ``iwr``, ``sirius``,
-   :mod:`trainer.weighting`), same training seed;
+   :mod:`trainer.weighting`), with the weak policy's training seed;
 4. evaluates the weak policy and the three retrained ones with ``followme evaluate``'s runner on the
    paper's experiments (eight, square, line) over the simulation seeds, on the demonstrations' radios.
 
-Writes ``dagger.md`` (the table), ``dagger.json`` (every figure), the sessions and the checkpoints.
+Steps 1-4 are one *replicate*; one runs per training seed (``train_seeds``) and the table gives their
+mean, because one LSTM's closed-loop angle MAE moves by more from seed to seed than one round changes
+it (docs/results.md, Table II).
+
+Writes ``dagger.md`` (the table), ``dagger.json`` (every figure, per replicate too), the sessions and
+the checkpoints.
 """
 
 from __future__ import annotations
@@ -24,6 +30,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from app.evaluation.metrics import RunMetrics, aggregate
 from app.evaluation.runner import EvaluateConfig, evaluate
 from app.experiments.table1 import make_demonstration
 from app.experiments.table2 import EXPERIMENTS
@@ -39,9 +46,12 @@ class DaggerConfig:
     demo_s: float = 30.0
     demo_seed: int = 0
     round_s: float = 120.0
+    perturb: bool = False
+    """DART-perturbed demonstrations (``followme simulate --perturb``) for the weak policy."""
     round_seeds: tuple[int, ...] = (11, 12)
-    """One autonomous session per seed (``random`` paths of ``round_s`` each)."""
-    train_seed: int = 0
+    """One autonomous session per seed (``random`` paths of ``round_s`` each), per replicate."""
+    train_seeds: tuple[int, ...] = (0, 1, 2)
+    """One replicate per seed: its weak policy, its round and its retrained policies."""
     seeds: tuple[int, ...] = (0, 1, 2)
     experiments: tuple[str, ...] = EXPERIMENTS
     weightings: tuple[WeightingName, ...] = WEIGHTINGS
@@ -49,7 +59,9 @@ class DaggerConfig:
     takeover: TakeoverConfig = field(default_factory=TakeoverConfig)
 
 
-def _train(sessions: list[Path], out: Path, weighting: WeightingName, config: DaggerConfig) -> Path:
+def _train(
+    sessions: list[Path], out: Path, weighting: WeightingName, seed: int, config: DaggerConfig
+) -> Path:
     from trainer.checkpoint import save_checkpoint
     from trainer.config import TrainConfig
     from trainer.train import train
@@ -61,7 +73,7 @@ def _train(sessions: list[Path], out: Path, weighting: WeightingName, config: Da
         TrainConfig(
             model="lstm",
             inputs="RA",
-            seed=config.train_seed,
+            seed=seed,
             test_fraction=0.05,
             epochs=config.epochs,
             weighting=weighting,
@@ -71,8 +83,10 @@ def _train(sessions: list[Path], out: Path, weighting: WeightingName, config: Da
     return out
 
 
-def _evaluate(checkpoint: Path, label: str, target: float, config: DaggerConfig) -> dict[str, Any]:
-    figures: dict[str, Any] = {}
+def _evaluate(
+    checkpoint: Path, label: str, target: float, config: DaggerConfig
+) -> dict[str, list[RunMetrics]]:
+    runs: dict[str, list[RunMetrics]] = {}
     for experiment in config.experiments:
         result = evaluate(
             EvaluateConfig(
@@ -82,77 +96,96 @@ def _evaluate(checkpoint: Path, label: str, target: float, config: DaggerConfig)
                 seeds=config.seeds,
                 hardware_seed=config.demo_seed,
                 target_distance_m=target,
-                label=label,
+                label=label.replace("/", "-"),
                 figures=False,
                 overwrite=True,
             )
         )
-        figures[experiment] = result.mean
-    return figures
+        runs[experiment] = [r.metrics for r in result.runs]
+    return runs
+
+
+def _drive_round(policy: Path, seed: int, out: Path, takeover: TakeoverConfig, config: DaggerConfig) -> Path:
+    """The weak policy drives one ``random`` path with the simulated operator taking over."""
+    from trainer.policy import PolicyController
+
+    path = out / f"round-seed{seed}.mcap"
+    if path.exists():
+        path.unlink()
+    run_simulation(
+        SimulateConfig(
+            out=path,
+            scenario="random",
+            controller="policy",
+            duration_s=config.round_s,
+            seed=seed,
+            policy=PolicyController.load(policy),
+            policy_name=str(policy),
+            takeover=takeover,
+            # the chair of the demonstrations: its radios' biases and offsets (see table2)
+            sim=SimConfig(
+                scenario="random", seed=seed, duration_s=config.round_s, hardware_seed=config.demo_seed
+            ),
+        )
+    )
+    return path
 
 
 def run_dagger(config: DaggerConfig, on_step: Callable[[str], None] | None = None) -> dict[str, Any]:
-    from trainer.policy import PolicyController
-
     def step(text: str) -> None:
         if on_step is not None:
             on_step(text)
 
     config.out.mkdir(parents=True, exist_ok=True)
-    demo, stats = make_demonstration(config.out, config.demo_seed, config.demo_s, True)
+    demo, stats = make_demonstration(config.out, config.demo_seed, config.demo_s, config.perturb)
     target = stats["distance_mean_m"]
-    weak = _train([demo], config.out / "policies" / "weak", "none", config)
-    step("trained the weak policy")
     takeover = replace(config.takeover, target_distance_m=target)
-    rounds: list[Path] = []
-    round_stats: list[dict[str, Any]] = []
-    for seed in config.round_seeds:
-        path = config.out / f"round-seed{seed}.mcap"
-        if path.exists():
-            path.unlink()
-        result = run_simulation(
-            SimulateConfig(
-                out=path,
-                scenario="random",
-                controller="policy",
-                duration_s=config.round_s,
-                seed=seed,
-                policy=PolicyController.load(weak),
-                policy_name=str(weak),
-                takeover=takeover,
-                # the chair of the demonstrations: its radios' biases and offsets (see table2)
-                sim=SimConfig(
-                    scenario="random", seed=seed, duration_s=config.round_s, hardware_seed=config.demo_seed
-                ),
+    weak_label = f"weak ({config.demo_s:.0f} s of demos)"
+    pooled: dict[str, dict[str, list[RunMetrics]]] = {}
+    replicates: list[dict[str, Any]] = []
+    for seed in config.train_seeds:
+        folder = config.out / f"seed{seed}"
+        weak = _train([demo], folder / "policies" / "weak", "none", seed, config)
+        step(f"seed {seed}: trained the weak policy")
+        rounds = [_drive_round(weak, r, folder, takeover, config) for r in config.round_seeds]
+        step(f"seed {seed}: drove the round")
+        checkpoints = {weak_label: weak}
+        for weighting in config.weightings:
+            name = f"+1 round, {weighting}"
+            checkpoints[name] = _train(
+                [demo, *rounds], folder / "policies" / f"dagger-{weighting}", weighting, seed, config
             )
-        )
-        rounds.append(path)
-        round_stats.append(_round_summary(path, result.ticks))
-        step(f"round on seed {seed}")
-    retrained = {
-        w: _train([demo, *rounds], config.out / "policies" / f"dagger-{w}", w, config)
-        for w in config.weightings
-    }
-    step("retrained")
-    rows = {f"weak ({config.demo_s:.0f} s of demos)": _evaluate(weak, "weak", target, config)}
-    for weighting, checkpoint in retrained.items():
-        rows[f"+1 round, {weighting}"] = _evaluate(checkpoint, f"dagger-{weighting}", target, config)
-        step(f"evaluated {weighting}")
+        step(f"seed {seed}: retrained")
+        rows: dict[str, Any] = {}
+        for label, checkpoint in checkpoints.items():
+            runs = _evaluate(checkpoint, f"seed{seed}/{checkpoint.name}", target, config)
+            rows[label] = {e: aggregate(r) for e, r in runs.items()}
+            for experiment, metrics in runs.items():
+                pooled.setdefault(label, {}).setdefault(experiment, []).extend(metrics)
+        step(f"seed {seed}: evaluated")
+        replicates.append({"train_seed": seed, "rounds": [_round_summary(p) for p in rounds], "rows": rows})
     report = {
-        "demonstration": {"path": demo.name, "seconds": config.demo_s, "seed": config.demo_seed, **stats},
-        "rounds": round_stats,
+        "demonstration": {
+            "path": demo.name,
+            "seconds": config.demo_s,
+            "seed": config.demo_seed,
+            "perturbed": config.perturb,
+            **stats,
+        },
         "target_distance_m": target,
         "seeds": list(config.seeds),
+        "train_seeds": list(config.train_seeds),
         "experiments": list(config.experiments),
         "takeover": vars(takeover),
-        "rows": rows,
+        "replicates": replicates,
+        "rows": {label: {e: aggregate(r) for e, r in by.items()} for label, by in pooled.items()},
     }
     (config.out / "dagger.json").write_text(json.dumps(report, indent=2, default=str) + "\n")
     (config.out / "dagger.md").write_text(format_dagger(report))
     return report
 
 
-def _round_summary(path: Path, ticks: int) -> dict[str, Any]:
+def _round_summary(path: Path) -> dict[str, Any]:
     import numpy as np
 
     from recorder.model import EventKind
@@ -162,7 +195,7 @@ def _round_summary(path: Path, ticks: int) -> dict[str, Any]:
     takeovers = sum(1 for e in arrays.events if e.kind is EventKind.TAKEOVER)
     return {
         "path": path.name,
-        "ticks": ticks,
+        "ticks": len(arrays),
         "intervention_ticks": int(np.sum(arrays.intervention)),
         "takeovers": takeovers,
     }
@@ -172,29 +205,57 @@ def _cell(value: float | None, digits: int) -> str:
     return "-" if value is None or not math.isfinite(value) else f"{value:.{digits}f}"
 
 
-def format_dagger(report: dict[str, Any]) -> str:
-    experiments = report["experiments"]
-    rounds = report["rounds"]
+def _table(rows: dict[str, Any], experiments: list[str], baseline: str | None = None) -> list[str]:
+    """Angle / distance MAE per experiment; with ``baseline``, a second line per row with the change."""
     lines = [
-        "# One DAgger round: closed-loop errors before and after, per weighting",
-        "",
-        f"Weak policy: LSTM-RA on {report['demonstration']['seconds']:.0f} s of demonstrations. Round: "
-        + ", ".join(
-            f"{r['ticks'] / 50:.0f} s autonomous with {r['takeovers']} takeovers "
-            f"({r['intervention_ticks'] / 50:.1f} s of corrections)"
-            for r in rounds
-        )
-        + f". Means over simulation seeds {report['seeds']}; target distance "
-        f"{report['target_distance_m']:.2f} m.",
-        "",
         "| policy | " + " | ".join(f"{e}: angle MAE ° | {e}: distance MAE m" for e in experiments) + " |",
         "|---|" + "---|---|" * len(experiments),
     ]
-    for label, figures in report["rows"].items():
+    for label, figures in rows.items():
         cells = []
         for e in experiments:
-            cells += [_cell(figures[e]["angle_mae_deg"], 2), _cell(figures[e]["distance_mae_m"], 3)]
+            angle, distance = figures[e]["angle_mae_deg"], figures[e]["distance_mae_m"]
+            if baseline is not None and label != baseline:
+                before = rows[baseline][e]
+                cells += [
+                    f"{_cell(angle, 2)} ({angle - before['angle_mae_deg']:+.2f})",
+                    f"{_cell(distance, 3)} ({distance - before['distance_mae_m']:+.3f})",
+                ]
+            else:
+                cells += [_cell(angle, 2), _cell(distance, 3)]
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def format_dagger(report: dict[str, Any]) -> str:
+    experiments = report["experiments"]
+    rounds = [r for replicate in report["replicates"] for r in replicate["rounds"]]
+    autonomous_s = sum(r["ticks"] for r in rounds) / 50
+    corrections_s = sum(r["intervention_ticks"] for r in rounds) / 50
+    demo = report["demonstration"]
+    weak = next(iter(report["rows"]))
+    lines = [
+        "# One DAgger round: closed-loop errors before and after, per weighting",
+        "",
+        f"Weak policy: LSTM-RA on {demo['seconds']:.0f} s of demonstrations"
+        f"{' (DART-perturbed)' if demo['perturbed'] else ''}. Rounds: {autonomous_s:.0f} s autonomous "
+        f"over {len(report['replicates'])} replicates (training seeds {report['train_seeds']}), "
+        f"{sum(r['takeovers'] for r in rounds)} takeovers, {corrections_s:.0f} s of corrections "
+        f"({100 * corrections_s / max(autonomous_s, 1e-9):.0f} %). Figures pool every replicate's runs "
+        f"over simulation seeds {report['seeds']}; in brackets, the change from the weak policy. "
+        f"Target distance {report['target_distance_m']:.2f} m.",
+        "",
+        *_table(report["rows"], experiments, baseline=weak),
+        "",
+        "## Per replicate",
+    ]
+    for replicate in report["replicates"]:
+        lines += [
+            "",
+            f"Training seed {replicate['train_seed']}:",
+            "",
+            *_table(replicate["rows"], experiments),
+        ]
     return "\n".join(lines) + "\n"
 
 

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from app.controllers.base import Controller
 from app.ports import GroundTruthSource, HumanInput
 from app.sim.geometry import wrap_angle
-from recorder.model import TICK_PERIOD_S, Observation
+from recorder.model import TICK_PERIOD_S, Command, Observation
 
 
 @dataclass(frozen=True)
@@ -53,6 +53,8 @@ class TakeoverSupervisor:
         self._bad_s = 0.0
         self._good_s = 0.0
         self.takeovers = 0
+        self.command = Command()
+        """The demonstrator's command on the latest tick, whether it drove or not."""
         demonstrator.reset()
 
     def bind(self, request_resume: Callable[[], None]) -> None:
@@ -69,8 +71,12 @@ class TakeoverSupervisor:
         angle = math.degrees(abs(wrap_angle(math.atan2(dy, dx) - chair.yaw)))
         return angle, abs(math.hypot(dx, dy) - self.config.target_distance_m)
 
+    def stand_down(self) -> None:
+        """Nothing to supervise (the operator drives anyway): the next error is timed afresh."""
+        self._driving, self._bad_s, self._good_s = False, 0.0, 0.0
+
     def latest(self, now_s: float, observation: Observation) -> HumanInput | None:
-        command = self.demonstrator.step(observation)
+        command = self.command = self.demonstrator.step(observation)
         errors = self.errors()
         if errors is None:
             return None

@@ -73,7 +73,6 @@ class ControlsPanel:
         except Exception as exc:  # CheckpointError, OSError: say what is wrong, keep driving
             self.message.content = f"**Could not load the policy:** {exc}"
             return
-        self.mode.options = available_modes(True)
         self.message.content = f"Loaded `{text}`: shadow and autonomous are available."
 
     def update(self) -> None:
@@ -81,6 +80,9 @@ class ControlsPanel:
         latched = runtime.loop.safety.estopped
         if self.reset.visible != latched:
             self.reset.visible = latched
+        modes = available_modes(runtime.has_policy)  # a policy loaded here, by a retrain or at start
+        if tuple(self.mode.options) != modes:
+            self.mode.options = modes
         current = runtime.loop.mode.name.lower()
         if current != self._shown_mode and current in self.mode.options:  # changed by the loop (fallback)
             self._shown_mode = current

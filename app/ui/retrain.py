@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
+from typing import Any
 
 import viser
 
@@ -20,6 +21,19 @@ from app.retrain import RetrainRequest, todays_sessions
 
 def _mse(value: object) -> str:
     return f"{value:.4f}" if isinstance(value, float) and math.isfinite(value) else "–"
+
+
+def sources_text(by_source: dict[str, Any]) -> str:
+    """What the policy learned from: pairs per source and the interventions' share of the weight."""
+    used = {name: d for name, d in by_source.items() if isinstance(d, dict) and d.get("used")}
+    if not used:
+        return ""
+    parts = [f"{int(d['used']):,} {name}" for name, d in used.items()]
+    text = "trained on " + ", ".join(parts) + " pairs"
+    intervention = used.get("intervention")
+    if intervention is not None:
+        text += f"; interventions carry {100 * float(intervention['weight_share']):.0f} % of the weight"
+    return text
 
 
 def current_test_mse(runtime: LiveRuntime) -> float | None:
@@ -129,6 +143,8 @@ class RetrainPanel:
                 f"Done: `{Path(status.checkpoint).name}`, test MSE {_mse(new)} "
                 f"(the previous policy: {_mse(self._previous_mse)}). Loaded as the shadow candidate."
             )
+            if sources := sources_text(status.by_source):
+                self.message.content += f" It was {sources}."
             self.refresh_policies()
         elif status is not None and status.state in ("failed", "cancelled"):
             self.message.content = f"**Retrain {status.state}:** {status.message}"
@@ -138,4 +154,4 @@ class RetrainPanel:
         self.refresh_sessions()
 
 
-__all__ = ["RetrainPanel", "current_test_mse"]
+__all__ = ["RetrainPanel", "current_test_mse", "sources_text"]
