@@ -279,8 +279,11 @@ class LiveRuntime:
         """Load a checkpoint as the policy (``trainer.errors.CheckpointError`` names what is wrong).
 
         Its shadow figures start afresh: the UI's tracker is replaced on the loop's next tick. A
-        ``candidate`` (a fresh retrain) may predict but not drive until promoted.
+        ``candidate`` (a fresh retrain) may predict but not drive until promoted. Refused
+        (``ValueError``) while a policy drives: the operator leaves ``autonomous`` first.
         """
+        if self.loop.mode is Mode.AUTONOMOUS:
+            raise ValueError("the policy is driving: switch to manual or shadow before loading another")
         policy = self._load(path)
         self.candidate = candidate
         old, self.shadow = self.shadow, ShadowTracker()

@@ -14,8 +14,11 @@ Chromium (headless, software WebGL) driven by Playwright on the same 2-core mach
 2. **Loop lateness at 50 Hz** with one browser showing the viser UI (scene at 25 Hz, status, plots),
    the teleop panel driving and the session recording; then the same with an LSTM-RA policy predicting
    in shadow mode, whose step time is reported too (issue 3's target: p99 ≤ 0.5 ms while the loop,
-   recorder and UI run); then the same while an LSTM retrain runs in its child process (issue 6).
-   Peer: the same loop, recording, with no UI and no browser. Target p99 ≤ 2 ms.
+   recorder and UI run); then the same while LSTM retrains run back to back in their child process
+   (issue 6). The last two rows repeat shadow and retrain with the browser held to the second core
+   (``sched_setaffinity``), standing in for the tablet or phone that shows the UI in the field: a
+   software-rendering Chromium on the chair's own two cores is this machine's artefact, not the
+   field's. Peer: the same loop, recording, with no UI and no browser. Target p99 ≤ 2 ms.
 3. **Memory** (``--memory-minutes``, 0 to skip): this process's resident size sampled every 30 s
    over a real-time session with the browser connected, driving on and off and recording. Target: no
    growth beyond 50 MB after the first minute.
@@ -25,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import random
 import sys
 import tempfile
@@ -171,6 +175,27 @@ def bench_latency(browser: Any, sessions: Path, presses: int) -> None:
     print(f"| teleop panel inside the viser UI | {_stats(embedded)} |")
 
 
+def hold_browser_to(cpus: set[int]) -> int:
+    """Restrict every Chromium process and thread to ``cpus`` (later renderers inherit it); returns
+    how many threads were moved."""
+    moved = 0
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            command = Path(f"/proc/{pid}/cmdline").read_bytes()
+            threads = os.listdir(f"/proc/{pid}/task")
+        except OSError:
+            continue
+        if b"chrom" not in command:
+            continue
+        for thread in threads:
+            try:
+                os.sched_setaffinity(int(thread), cpus)
+                moved += 1
+            except OSError:
+                pass
+    return moved
+
+
 def _lateness(
     seconds: float,
     sessions: Path,
@@ -202,17 +227,29 @@ def _lateness(
             frame.locator("#status").filter(has_text="connected").wait_for(timeout=30_000)
             frame.locator("#readout").click()
             page.keyboard.down("w")
-        job = None
-        if retrain_on is not None:  # an LSTM retrain in its child process, the whole minute long
+        retrains = 0
+
+        def retrain() -> Any:
+            # LSTM retrains back to back in their child process, the whole window long
             from app.retrain import RetrainRequest
 
-            job = runtime.start_retrain(RetrainRequest(sessions=(str(retrain_on),), model="lstm", epochs=500))
+            nonlocal retrains
+            retrains += 1
+            request = RetrainRequest(sessions=(str(retrain_on),), model="lstm", epochs=500)
+            return runtime.start_retrain(request)
+
+        job = retrain() if retrain_on is not None else None
+        if job is not None:
             _wait(lambda: job.poll().epoch >= 1, 120.0)
         runtime.loop.stats.lateness_s.clear()
+        skipped0 = runtime.loop.stats.skipped
         cpu0, wall0 = time.process_time(), time.perf_counter()
         end = time.monotonic() + seconds
-        while time.monotonic() < end and (job is None or job.poll().state == "running"):
-            time.sleep(0.05)  # with a retrain: measure while it runs (early stopping may end it sooner)
+        while time.monotonic() < end:
+            time.sleep(0.05)
+            status = runtime.poll_retrain() if job is not None else None
+            if status is not None and status.state != "running":  # done (now the shadow candidate)
+                job = retrain()
         if job is not None and job.poll().state == "running":
             job.cancel()
         cpu = (time.process_time() - cpu0) / (time.perf_counter() - wall0)
@@ -234,7 +271,8 @@ def _lateness(
         "max": float(late.max()),
         "ticks": float(len(late)),
         "cpu": cpu * 100,
-        "skipped": float(runtime.loop.stats.skipped),
+        "skipped": float(runtime.loop.stats.skipped - skipped0),
+        "retrains": float(retrains),
     }
 
 
@@ -243,20 +281,34 @@ def bench_lateness(browser: Any, sessions: Path, seconds: float) -> None:
     print("| setup | p50 | p99 | max | ticks | skipped | server CPU % of a core |")
     print("|---|---|---|---|---|---|---|")
     policy = lstm_checkpoint(sessions)
+    demo = sessions / "demo.mcap"
     rows = [
         ("peer: loop + recorder, no UI, no browser", _lateness(seconds, sessions, None)),
         ("viser UI + browser driving + recording", _lateness(seconds, sessions, browser)),
         ("… + LSTM-RA policy in shadow mode", _lateness(seconds, sessions, browser, policy)),
         (
-            "… + an LSTM retrain running (child process, 1 thread, nice 10)",
-            _lateness(seconds, sessions, browser, policy, retrain_on=sessions / "demo.mcap"),
+            "… + LSTM retrains back to back (child process, 1 thread, SCHED_IDLE)",
+            _lateness(seconds, sessions, browser, policy, retrain_on=demo),
         ),
     ]
+    every = os.sched_getaffinity(0)
+    if len(every) > 1:
+        held = {max(every)}
+        hold_browser_to(held)
+        rows += [
+            (f"browser held to CPU {max(every)}: UI + shadow", _lateness(seconds, sessions, browser, policy)),
+            (
+                f"browser held to CPU {max(every)}: … + retrains back to back",
+                _lateness(seconds, sessions, browser, policy, retrain_on=demo),
+            ),
+        ]
+        hold_browser_to(every)
     for name, r in rows:
         print(
             f"| {name} | {r['p50']:.3f} | {r['p99']:.3f} | {r['max']:.2f} | {r['ticks']:.0f} | "
             f"{r['skipped']:.0f} | {r['cpu']:.1f} |"
         )
+    print(f"\n{rows[3][1]['retrains']:.0f} retrains started during the first retrain row's window.")
     r = rows[2][1]
     print(
         f"\nLSTM-RA policy step on the loop thread, UI + browser + recording: "

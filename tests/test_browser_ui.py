@@ -299,6 +299,8 @@ def test_end_to_end_demo_retrain_shadow_autonomous_takeover_weighted_retrain(
         time.sleep(6.0)
         page.get_by_role("button", name="Stop recording").click()
         assert wait_until(lambda: not runtime.recording.recording, 5.0)
+        _choose(page, "Mode", "manual")  # the operator drives again while the next policy trains
+        assert wait_until(lambda: runtime.loop.mode is Mode.MANUAL, 5.0)
         driven = runtime.recording.sessions[-1].path
         arrays = read_session(driven)
         assert arrays.intervention.sum() >= 40  # at least the second of the keyboard takeover

@@ -122,6 +122,10 @@ def test_policy_modes_appear_once_a_policy_is_loaded(tmp_path: Path) -> None:
     tick = runtime.loop.last_tick
     assert tick is not None and tick.mode is Mode.SHADOW and tick.controller is not None
     assert runtime.session_metadata()["policy"].endswith("ckpt-mlp")
+    runtime.request_mode(Mode.AUTONOMOUS)
+    runtime.loop.run(max_ticks=2)
+    with pytest.raises(ValueError, match="the policy is driving"):  # never swapped under way
+        runtime.load_policy(_checkpoint("lstm"))
 
 
 def test_token_rules() -> None:

@@ -17,6 +17,7 @@ import viser
 
 from app.live import LiveRuntime
 from app.retrain import RetrainRequest, todays_sessions
+from recorder.model import Mode
 
 
 def _mse(value: object) -> str:
@@ -121,11 +122,11 @@ class RetrainPanel:
         if choice == "–":
             return
         try:
-            self.runtime.load_policy(Path(choice))
-        except Exception as exc:  # a deleted or damaged checkpoint: say so
+            self.runtime.load_policy(Path(choice), candidate=True, mode=Mode.SHADOW)
+        except Exception as exc:  # a deleted or damaged checkpoint, or the policy is driving: say so
             self.message.content = f"**Could not load:** {exc}"
             return
-        self.message.content = f"Loaded `{Path(choice).name}`."
+        self.message.content = f"Loaded `{Path(choice).name}` in shadow: promote it to let it drive."
 
     def update(self) -> None:
         status = self.runtime.poll_retrain()
@@ -139,9 +140,15 @@ class RetrainPanel:
             self.message.content = f"{status.message}{loss}, about {status.eta_s:.0f} s left"
         elif status is not None and status.state == "done" and not self.message.content.startswith("Done"):
             new = status.metrics.get("test_mse")
+            loaded = self.runtime.policy_dir == Path(status.checkpoint)
             self.message.content = (
                 f"Done: `{Path(status.checkpoint).name}`, test MSE {_mse(new)} "
-                f"(the previous policy: {_mse(self._previous_mse)}). Loaded as the shadow candidate."
+                f"(the previous policy: {_mse(self._previous_mse)}). "
+                + (
+                    "Loaded as the shadow candidate."
+                    if loaded
+                    else "Not loaded while the policy drives: leave autonomous, then load it from the list."
+                )
             )
             if sources := sources_text(status.by_source):
                 self.message.content += f" It was {sources}."
