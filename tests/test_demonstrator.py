@@ -96,6 +96,20 @@ def test_commands_change_smoothly():
         prev = cmd
 
 
+def test_taking_over_a_moving_chair_starts_from_its_motion():
+    dem = Demonstrator()
+    settle(dem, seen(3.0, 0.0))  # it would drive flat out straight ahead
+    dem.take_over_from(0.3, -0.4)  # the chair it grabs crawls and turns right
+    out = [dem.step(seen(3.0, 0.0)) for _ in range(DELAY_TICKS + 30)]
+    assert out[0] == Command(0.3, -0.4)
+    prev = out[0]
+    for cmd in out[1:]:  # from there, at a person's rate, towards what it wants
+        assert abs(cmd.v - prev.v) <= CFG.max_accel_mps2 * TICK_PERIOD_S + 1e-9
+        assert abs(cmd.omega - prev.omega) <= CFG.max_yaw_accel_rps2 * TICK_PERIOD_S + 1e-9
+        prev = cmd
+    assert out[-1].v > 0.5 and out[-1].omega > -0.4
+
+
 def test_lost_readings_hold_then_slow_to_a_stop():
     dem = Demonstrator()
     moving = settle(dem, seen(CFG.follow_distance_m, 0.0))

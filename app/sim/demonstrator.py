@@ -139,6 +139,15 @@ class Demonstrator:
         self._w = 0.0
         self._line.clear()
 
+    def take_over_from(self, v: float, omega: float) -> None:
+        """Start driving from the chair's actual motion ``(v, omega)``, as a person who grabs the
+        controls of a moving chair does: its smoothed, rate-limited and delayed command continues from
+        there, while what it perceived (the track, the bearing integral) is kept."""
+        self._smooth_v = self._v = v
+        self._smooth_w = self._w = omega
+        self._line.clear()
+        self._line.extend([Command(v, omega)] * self._delay_ticks)
+
     @property
     def estimate(self) -> tuple[float, float, float, float] | None:
         """The current percept ``(distance, distance rate, bearing, bearing rate)``, or ``None``."""

@@ -18,9 +18,10 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from app.controllers.base import Controller
-from app.ports import GroundTruthSource, HumanInput
+from app.ports import HumanInput
+from app.sim.demonstrator import Demonstrator
 from app.sim.geometry import wrap_angle
+from app.sim.world import SimWorld
 from recorder.model import TICK_PERIOD_S, Command, Observation
 
 
@@ -34,9 +35,15 @@ class TakeoverConfig:
     recovered_angle_deg: float = 5.0
     recovered_distance_m: float = 0.25
     recovered_s: float = 1.0
+    sync_to_chair: bool = True
+    """At a takeover the demonstrator's command starts from the chair's actual motion (what a person
+    grabbing the controls does) rather than from what it would have been doing had it driven all along,
+    so that its corrections are a function of what the chair did, which the radios show."""
 
     def __post_init__(self) -> None:
         for name, value in vars(self).items():
+            if isinstance(value, bool):
+                continue
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"TakeoverConfig.{name} must be a finite number >= 0, got {value!r}")
 
@@ -44,7 +51,7 @@ class TakeoverConfig:
 class TakeoverSupervisor:
     """A :class:`~app.ports.HumanSource` that intervenes on a driving policy. Bind it to a loop first."""
 
-    def __init__(self, demonstrator: Controller, truth: GroundTruthSource, config: TakeoverConfig) -> None:
+    def __init__(self, demonstrator: Demonstrator, truth: SimWorld, config: TakeoverConfig) -> None:
         self.demonstrator = demonstrator
         self.truth = truth
         self.config = config
@@ -61,11 +68,9 @@ class TakeoverSupervisor:
         """``request_resume`` hands control back to the policy (``ControlLoop.request_resume``)."""
         self._resume = request_resume
 
-    def errors(self) -> tuple[float, float] | None:
-        """The policy's true (angle error in degrees, distance error in metres) now, if known."""
+    def errors(self) -> tuple[float, float]:
+        """The policy's true (angle error in degrees, distance error in metres) now."""
         truth = self.truth.ground_truth()
-        if truth is None:
-            return None
         chair, leader = truth.chair, truth.leader
         dx, dy = leader.x - chair.x, leader.y - chair.y
         angle = math.degrees(abs(wrap_angle(math.atan2(dy, dx) - chair.yaw)))
@@ -76,19 +81,20 @@ class TakeoverSupervisor:
         self._driving, self._bad_s, self._good_s = False, 0.0, 0.0
 
     def latest(self, now_s: float, observation: Observation) -> HumanInput | None:
-        command = self.command = self.demonstrator.step(observation)
-        errors = self.errors()
-        if errors is None:
-            return None
+        angle, distance = self.errors()
         cfg = self.config
-        angle, distance = errors
         if not self._driving:
             bad = angle > cfg.angle_deg or distance > cfg.distance_m
             self._bad_s = self._bad_s + TICK_PERIOD_S if bad else 0.0
-            if self._bad_s < cfg.react_s:
-                return None
-            self._driving, self._good_s = True, 0.0
-            self.takeovers += 1
+            if self._bad_s >= cfg.react_s:
+                self._driving, self._good_s = True, 0.0
+                self.takeovers += 1
+                if cfg.sync_to_chair:
+                    chair = self.truth.chair
+                    self.demonstrator.take_over_from(chair.v, chair.omega)
+        command = self.command = self.demonstrator.step(observation)
+        if not self._driving:
+            return None
         good = angle < cfg.recovered_angle_deg and distance < cfg.recovered_distance_m
         self._good_s = self._good_s + TICK_PERIOD_S if good else 0.0
         if self._good_s >= cfg.recovered_s:
