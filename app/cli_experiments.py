@@ -114,7 +114,11 @@ def add_parsers(sub: Any) -> None:
     )
     dg.add_argument("--seeds", type=seed_list, default=(0, 1, 2), metavar="0,1,2")
     dg.add_argument(
-        "--train-seeds", type=seed_list, default=(0, 1, 2), metavar="0,1,2", help="one replicate per seed"
+        "--train-seeds",
+        type=seed_list,
+        default=(0, 1, 2, 3, 4),
+        metavar="0,1,2,3,4",
+        help="one replicate per seed",
     )
     dg.add_argument("--epochs", type=positive_int, default=None, help="cap on epochs (quick looks)")
     add_json(dg)

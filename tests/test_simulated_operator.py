@@ -54,6 +54,7 @@ def test_with_nobody_at_the_keyboard_it_records_a_demonstration(tmp_path: Path) 
     assert moving.mean() > 0.5, "the demonstrator drives"
     np.testing.assert_allclose(arrays.applied[moving], arrays.human[moving], atol=1e-6)
     assert _leader_distance(path)[-250:].max() < 3.0, "and it follows the leader"
+    assert runtime.supervisor is not None and runtime.supervisor.takeovers == 0, "nothing to supervise"
 
 
 def test_a_browser_operator_holding_the_deadman_comes_first(tmp_path: Path) -> None:

@@ -48,9 +48,9 @@ class DaggerConfig:
     round_s: float = 120.0
     perturb: bool = False
     """DART-perturbed demonstrations (``followme simulate --perturb``) for the weak policy."""
-    round_seeds: tuple[int, ...] = (11, 12)
+    round_seeds: tuple[int, ...] = (11, 12, 13)
     """One autonomous session per seed (``random`` paths of ``round_s`` each), per replicate."""
-    train_seeds: tuple[int, ...] = (0, 1, 2)
+    train_seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
     """One replicate per seed: its weak policy, its round and its retrained policies."""
     seeds: tuple[int, ...] = (0, 1, 2)
     experiments: tuple[str, ...] = EXPERIMENTS

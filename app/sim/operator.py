@@ -40,23 +40,26 @@ class SimulatedOperator:
         self._person_took_over = False
 
     def latest(self, now_s: float, observation: Observation) -> HumanInput | None:
-        supervised = self.supervisor.latest(now_s, observation)
         person = self.browser.latest(now_s, observation)
         if self._mode().human_drives:
             self._person_took_over = False
-            self.supervisor.stand_down()
-            if person is not None:
-                return person
-            return HumanInput(self.supervisor.command, now_s, "demonstrator")
+            self._step_aside(now_s, observation)
+            return (
+                person if person is not None else HumanInput(self.supervisor.command, now_s, "demonstrator")
+            )
         if person is not None:
             self._person_took_over = True
-            self.supervisor.stand_down()
-            return person
-        if self._person_took_over and self._takeover():
-            self.supervisor.stand_down()
-            return None
-        self._person_took_over = False
-        return supervised
+        elif not (self._person_took_over and self._takeover()):
+            self._person_took_over = False
+            return self.supervisor.latest(now_s, observation)
+        # the person drives, or their takeover waits for their "Resume policy" (None: the chair stops)
+        self._step_aside(now_s, observation)
+        return person
+
+    def _step_aside(self, now_s: float, observation: Observation) -> None:
+        """Not supervising this tick: its error timers start afresh, its demonstrator still steps."""
+        self.supervisor.stand_down()
+        self.supervisor.latest(now_s, observation)
 
 
 __all__ = ["SimulatedOperator"]

@@ -28,13 +28,16 @@ from recorder.model import TICK_PERIOD_S, Command, Observation
 @dataclass(frozen=True)
 class TakeoverConfig:
     target_distance_m: float = 1.8
-    angle_deg: float = 15.0
+    angle_deg: float = 10.0
     distance_m: float = 0.6
-    react_s: float = 0.3
+    react_s: float = 0.2
     """How long an error must last before the operator reacts."""
-    recovered_angle_deg: float = 5.0
-    recovered_distance_m: float = 0.25
-    recovered_s: float = 1.0
+    recovered_angle_deg: float = 8.0
+    recovered_distance_m: float = 0.4
+    recovered_s: float = 0.5
+    """Hands back soon: short, targeted corrections rather than long stretches of demonstration
+    (15° / 0.3 s / 1 s within 5° and 0.25 m corrected 41 % of a round, 10° / 0.2 s / 0.5 s within 8°
+    and 0.4 m 25 %; docs/results.md)."""
     sync_to_chair: bool = True
     """At a takeover the demonstrator's command starts from the chair's actual motion (what a person
     grabbing the controls does) rather than from what it would have been doing had it driven all along,
