@@ -59,6 +59,21 @@ def seed_list(text: str) -> tuple[int, ...]:
     return seeds
 
 
+def scenario_list(text: str) -> tuple[str, ...]:
+    """Built-in scenario names, comma-separated (``random`` or ``eight,square,line``)."""
+    from app.sim.scenarios import SCENARIOS
+
+    names = tuple(part.strip() for part in text.split(",") if part.strip())
+    unknown = [n for n in names if n not in SCENARIOS]
+    if not names or unknown:
+        raise argparse.ArgumentTypeError(
+            f"expected scenarios among {', '.join(SCENARIOS)} (comma-separated), got {text!r}"
+        )
+    if len(set(names)) != len(names):
+        raise argparse.ArgumentTypeError(f"scenarios repeat in {text!r}")
+    return names
+
+
 def add_json(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--json", action="store_true", help="print exactly one JSON object on stdout (logs go to stderr)"

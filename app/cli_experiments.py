@@ -21,6 +21,7 @@ from app.cli_common import (
     non_negative_int,
     positive_float,
     positive_int,
+    scenario_list,
     seed_list,
 )
 
@@ -112,6 +113,13 @@ def add_parsers(sub: Any) -> None:
     dg.add_argument(
         "--perturb", action="store_true", help="DART-perturbed demonstrations for the weak policy"
     )
+    dg.add_argument(
+        "--round-on",
+        type=scenario_list,
+        default=("random",),
+        metavar="random",
+        help="where the round drives: random paths (default), or courses such as eight,square,line",
+    )
     dg.add_argument("--seeds", type=seed_list, default=(0, 1, 2), metavar="0,1,2")
     dg.add_argument(
         "--train-seeds",
@@ -191,6 +199,7 @@ def cmd_dagger(args: argparse.Namespace) -> int:
         demo_s=args.demo_seconds,
         round_s=args.round_seconds,
         perturb=args.perturb,
+        round_scenarios=args.round_on,
         seeds=args.seeds,
         train_seeds=args.train_seeds,
         epochs=args.epochs,

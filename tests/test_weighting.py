@@ -140,3 +140,18 @@ def test_dagger_experiment_writes_its_table(tmp_path: Path) -> None:
     table = (tmp_path / "dagger.md").read_text()
     assert "| +1 round, sirius |" in table and "Training seed 1:" in table
     assert (tmp_path / "seed1" / "policies" / "dagger-iwr" / "checkpoint.json").exists()
+
+
+def test_dagger_refuses_an_unknown_round_course(tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    run = subprocess.run(
+        [sys.executable, "-m", "followme", "dagger", "--out", str(tmp_path), "--round-on", "random,circle"],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert run.returncode == 2
+    assert "--round-on" in run.stderr and "circle" in run.stderr
+    assert not any(tmp_path.iterdir()), "nothing written"

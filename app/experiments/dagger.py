@@ -49,7 +49,11 @@ class DaggerConfig:
     perturb: bool = False
     """DART-perturbed demonstrations (``followme simulate --perturb``) for the weak policy."""
     round_seeds: tuple[int, ...] = (11, 12, 13)
-    """One autonomous session per seed (``random`` paths of ``round_s`` each), per replicate."""
+    """One autonomous session per seed and round scenario, per replicate."""
+    round_scenarios: tuple[str, ...] = ("random",)
+    """Where the round drives: ``random`` paths of ``round_s`` each (other seeds than the
+    demonstration's: new paths), or named courses driven once each (the experiments' own courses, for
+    a round practised where the policy is then evaluated, with other seeds than the evaluation's)."""
     train_seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
     """One replicate per seed: its weak policy, its round and its retrained policies."""
     seeds: tuple[int, ...] = (0, 1, 2)
@@ -105,26 +109,28 @@ def _evaluate(
     return runs
 
 
-def _drive_round(policy: Path, seed: int, out: Path, takeover: TakeoverConfig, config: DaggerConfig) -> Path:
-    """The weak policy drives one ``random`` path with the simulated operator taking over."""
+def _drive_round(
+    policy: Path, scenario: str, seed: int, out: Path, *, takeover: TakeoverConfig, config: DaggerConfig
+) -> Path:
+    """The weak policy drives one path with the simulated operator taking over when it errs."""
     from trainer.policy import PolicyController
 
-    path = out / f"round-seed{seed}.mcap"
+    path = out / f"round-{scenario}-seed{seed}.mcap"
     if path.exists():
         path.unlink()
     run_simulation(
         SimulateConfig(
             out=path,
-            scenario="random",
+            scenario=scenario,
             controller="policy",
-            duration_s=config.round_s,
+            duration_s=config.round_s if scenario == "random" else None,
             seed=seed,
             policy=PolicyController.load(policy),
             policy_name=str(policy),
             takeover=takeover,
             # the chair of the demonstrations: its radios' biases and offsets (see table2)
             sim=SimConfig(
-                scenario="random", seed=seed, duration_s=config.round_s, hardware_seed=config.demo_seed
+                scenario=scenario, seed=seed, duration_s=config.round_s, hardware_seed=config.demo_seed
             ),
         )
     )
@@ -147,7 +153,11 @@ def run_dagger(config: DaggerConfig, on_step: Callable[[str], None] | None = Non
         folder = config.out / f"seed{seed}"
         weak = _train([demo], folder / "policies" / "weak", "none", seed, config)
         step(f"seed {seed}: trained the weak policy")
-        rounds = [_drive_round(weak, r, folder, takeover, config) for r in config.round_seeds]
+        rounds = [
+            _drive_round(weak, scenario, r, folder, takeover=takeover, config=config)
+            for scenario in config.round_scenarios
+            for r in config.round_seeds
+        ]
         step(f"seed {seed}: drove the round")
         checkpoints = {weak_label: weak}
         for weighting in config.weightings:
@@ -173,6 +183,8 @@ def run_dagger(config: DaggerConfig, on_step: Callable[[str], None] | None = Non
             **stats,
         },
         "target_distance_m": target,
+        "round_scenarios": list(config.round_scenarios),
+        "round_seeds": list(config.round_seeds),
         "seeds": list(config.seeds),
         "train_seeds": list(config.train_seeds),
         "experiments": list(config.experiments),
@@ -238,8 +250,10 @@ def format_dagger(report: dict[str, Any]) -> str:
         "# One DAgger round: closed-loop errors before and after, per weighting",
         "",
         f"Weak policy: LSTM-RA on {demo['seconds']:.0f} s of demonstrations"
-        f"{' (DART-perturbed)' if demo['perturbed'] else ''}. Rounds: {autonomous_s:.0f} s autonomous "
-        f"over {len(report['replicates'])} replicates (training seeds {report['train_seeds']}), "
+        f"{' (DART-perturbed)' if demo['perturbed'] else ''}. Rounds on "
+        f"{', '.join(report['round_scenarios'])} (seeds {report['round_seeds']}): "
+        f"{autonomous_s:.0f} s autonomous over {len(report['replicates'])} replicates "
+        f"(training seeds {report['train_seeds']}), "
         f"{sum(r['takeovers'] for r in rounds)} takeovers, {corrections_s:.0f} s of corrections "
         f"({100 * corrections_s / max(autonomous_s, 1e-9):.0f} %). Figures pool every replicate's runs "
         f"over simulation seeds {report['seeds']}; in brackets, the change from the weak policy. "
