@@ -330,6 +330,7 @@ def test_safety_stops_count_the_stopping_flags_only() -> None:
         + [TickFlag.WATCHDOG] * 2
         + [TickFlag.UWB_STOP | TickFlag.STALE_UWB] * 4
         + [TickFlag.NONFINITE_COMMAND]
+        + [TickFlag.LEADER_FAR] * 2
         + [TickFlag.ESTOP | TickFlag.ACCEL_LIMIT]
         + [TickFlag.ACCEL_LIMIT] * 5
         + [TickFlag.SPEED_LIMIT] * 5
@@ -341,10 +342,14 @@ def test_safety_stops_count_the_stopping_flags_only() -> None:
     arrays.flags[:] = [int(f) for f in flags]
     series = run_series(arrays)
 
-    assert run_metrics(series).safety_stop_ticks == 3 + 2 + 4 + 1 + 1
+    assert run_metrics(series).safety_stop_ticks == 3 + 2 + 4 + 1 + 2 + 1
     np.testing.assert_array_equal(series.safety_stop, [bool(f & SAFETY_STOP_FLAGS) for f in flags])
     assert SAFETY_STOP_FLAGS == (
-        TickFlag.ESTOP | TickFlag.WATCHDOG | TickFlag.UWB_STOP | TickFlag.NONFINITE_COMMAND
+        TickFlag.ESTOP
+        | TickFlag.WATCHDOG
+        | TickFlag.UWB_STOP
+        | TickFlag.NONFINITE_COMMAND
+        | TickFlag.LEADER_FAR
     )
 
 

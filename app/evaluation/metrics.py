@@ -49,7 +49,9 @@ BoolArray = npt.NDArray[np.bool_]
 Source = Literal["ground_truth", "uwb"]
 MotionSource = Literal["ground_truth", "applied"]
 
-SAFETY_STOP_FLAGS = TickFlag.ESTOP | TickFlag.WATCHDOG | TickFlag.UWB_STOP | TickFlag.NONFINITE_COMMAND
+SAFETY_STOP_FLAGS = (
+    TickFlag.ESTOP | TickFlag.WATCHDOG | TickFlag.UWB_STOP | TickFlag.NONFINITE_COMMAND | TickFlag.LEADER_FAR
+)
 """Flags under which the safety layer stopped (or is stopping) the chair, whatever was asked."""
 
 DEFAULT_MOUNTS: tuple[tuple[float, float, float], ...] = ((0.35, 0.25, 0.0), (0.35, -0.25, 0.0))
