@@ -48,6 +48,24 @@ def test_random_differs_across_seeds():
     assert len(ends) == 5
 
 
+def test_corners_are_random_walks_joined_by_turns_in_place():
+    paths = [make_leader_path("corners", seed, 120.0) for seed in range(3)]
+    assert len({round(p.position(60.0)[0], 6) for p in paths}) == 3
+    for path in paths:
+        assert path.duration_s == pytest.approx(120.0)
+        t = np.arange(0.0, 120.0, 0.02)
+        speed = np.array([path.speed(x) for x in t])
+        heading = np.unwrap([path.heading(x) for x in t])
+        assert speed.max() <= 1.2 + 1e-9
+        standing = speed < 1e-9
+        # the heading changes only while standing (straight walks), by 45-135° a stop
+        turning = np.abs(np.diff(heading)) > 1e-9
+        assert not (turning & ~standing[1:]).any()
+        edges = np.flatnonzero(np.diff(standing.astype(int)) != 0)
+        turns = [abs(heading[b] - heading[a]) for a, b in zip(edges[1::2], edges[2::2], strict=False)]
+        assert turns and all(math.radians(44.9) <= x <= math.radians(135.1) for x in turns)
+
+
 def test_seed_streams_are_children_of_one_seed_sequence():
     children = np.random.SeedSequence(11).spawn(len(Stream))
     for stream in Stream:

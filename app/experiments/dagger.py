@@ -34,6 +34,7 @@ from app.evaluation.metrics import RunMetrics, aggregate
 from app.evaluation.runner import EvaluateConfig, evaluate
 from app.experiments.table1 import make_demonstration
 from app.experiments.table2 import EXPERIMENTS
+from app.sim.scenarios import GENERATED_SCENARIOS
 from app.sim.takeover import TakeoverConfig
 from app.sim.world import SimConfig
 from app.simulate import SimulateConfig, run_simulation
@@ -51,8 +52,8 @@ class DaggerConfig:
     round_seeds: tuple[int, ...] = (11, 12, 13)
     """One autonomous session per seed and round scenario, per replicate."""
     round_scenarios: tuple[str, ...] = ("random",)
-    """Where the round drives: ``random`` paths of ``round_s`` each (other seeds than the
-    demonstration's: new paths), or named courses driven once each (the experiments' own courses, for
+    """Where the round drives: ``random`` or ``corners`` paths of ``round_s`` each (other seeds than
+    the demonstration's: new paths), or named courses driven once each (the experiments' own courses, for
     a round practised where the policy is then evaluated, with other seeds than the evaluation's)."""
     train_seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
     """One replicate per seed: its weak policy, its round and its retrained policies."""
@@ -123,7 +124,7 @@ def _drive_round(
             out=path,
             scenario=scenario,
             controller="policy",
-            duration_s=config.round_s if scenario == "random" else None,
+            duration_s=config.round_s if scenario in GENERATED_SCENARIOS else None,
             seed=seed,
             policy=PolicyController.load(policy),
             policy_name=str(policy),

@@ -43,6 +43,7 @@ from app.sim.seeding import Stream, stream_rng
 __all__ = [
     "DEFAULT_START_DISTANCE_M",
     "EIGHT_RADIUS_M",
+    "GENERATED_SCENARIOS",
     "LINE_LENGTH_M",
     "RANDOM_DURATION_S",
     "SCENARIOS",
@@ -220,9 +221,26 @@ def _random(rng: np.random.Generator, duration_s: float, start: float) -> Leader
     return LeaderPath.from_samples("random", xs, ys, heading=hs, speed=vs, sample_dt=dt)
 
 
+def _corners(rng: np.random.Generator, duration_s: float, start: float) -> LeaderPath:
+    """Straight walks of random length and pace, joined by stops that turn in place 45-135° either way.
+
+    Corners like the square's (where a follower finds the leader 40-60° off its heading), on paths
+    the square does not draw: for practice rounds that must leave the evaluation's courses unseen.
+    """
+    b = _PathBuilder(start, 0.0, 0.0)
+    b.stand(STAND_START_S)
+    while len(b.x) * b.dt < duration_s:
+        b.walk([_Piece(rng.uniform(2.0, 7.0))], rng.uniform(0.6, 1.2), WALK_ACCEL_MPS2)
+        turn = math.radians(rng.uniform(45.0, 135.0)) * (1.0 if rng.random() < 0.5 else -1.0)
+        b.stand(rng.uniform(0.5, 2.0), turn)
+    return b.build("corners").with_duration(duration_s)
+
+
 _PINNED: dict[str, Callable[[float], LeaderPath]] = {"eight": _eight, "square": _square, "line": _line}
-SCENARIOS: tuple[str, ...] = ("eight", "line", "random", "square")
+SCENARIOS: tuple[str, ...] = ("corners", "eight", "line", "random", "square")
 """The built-in scenario names (any other spec must be a path to a ``.csv`` file)."""
+GENERATED_SCENARIOS: tuple[str, ...] = ("corners", "random")
+"""Scenarios drawn from the seed, as long as asked; the others are fixed courses."""
 
 
 def make_leader_path(
@@ -234,7 +252,7 @@ def make_leader_path(
 ) -> LeaderPath:
     """The leader path a scenario spec names: one of :data:`SCENARIOS`, or a path to a ``.csv`` file.
 
-    ``seed`` drives ``random`` (its own stream of the seed, see :mod:`app.sim.seeding`), so a
+    ``seed`` drives ``random`` and ``corners`` (its own stream of the seed, see :mod:`app.sim.seeding`), so a
     ``SimWorld`` with the same seed walks the same path; the pinned scenarios ignore it. ``duration_s``
     cuts a path short or extends it with the leader standing at the end; ``None`` keeps the scenario's
     own length (``RANDOM_DURATION_S`` for ``random``). ``start_distance_m`` places the built-in scenarios'
@@ -245,9 +263,10 @@ def make_leader_path(
     key = spec.strip()
     if key.lower().endswith(".csv"):
         path = load_leader_csv(key)
-    elif key.lower() == "random":
+    elif key.lower() in GENERATED_SCENARIOS:
         rng = stream_rng(seed, Stream.SCENARIO)
-        return _random(rng, RANDOM_DURATION_S if duration_s is None else duration_s, start_distance_m)
+        make = _random if key.lower() == "random" else _corners
+        return make(rng, RANDOM_DURATION_S if duration_s is None else duration_s, start_distance_m)
     elif key.lower() in _PINNED:
         path = _PINNED[key.lower()](start_distance_m)
     else:
