@@ -116,9 +116,10 @@ def add_parsers(sub: Any) -> None:
     dg.add_argument(
         "--round-on",
         type=scenario_list,
-        default=("random",),
-        metavar="random",
-        help="where the round drives: random paths (default), or courses such as eight,square,line",
+        default=("corners",),
+        metavar="corners",
+        help="where the round drives: corners (default) or random paths, or courses such as "
+        "eight,square,line",
     )
     dg.add_argument("--seeds", type=seed_list, default=(0, 1, 2), metavar="0,1,2")
     dg.add_argument(

@@ -5,9 +5,10 @@
 1. records a short demonstration (30 s of the ``random`` drive, the demonstrator as the human; plain
    behaviour cloning by default, so that the weak policy has seen no recoveries) and trains a *weak*
    LSTM-RA policy on it;
-2. lets that policy drive ``random`` paths (``round_s`` seconds, other seeds than the demonstration's)
-   in ``autonomous`` mode while the simulated operator (:mod:`app.sim.takeover`) takes over whenever
-   it errs: the session records the interventions, with the policy's prediction beside each;
+2. lets that policy drive new paths (``corners`` by default: random straight walks joined by turns in
+   place, ``round_s`` seconds each, so the experiments' courses stay unseen) in ``autonomous`` mode
+   while the simulated operator (:mod:`app.sim.takeover`) takes over whenever it errs: the session
+   records the interventions, with the policy's prediction beside each;
 3. retrains on demonstration + round with each weighting (``none``, ``iwr``, ``sirius``,
    :mod:`trainer.weighting`), with the weak policy's training seed;
 4. evaluates the weak policy and the three retrained ones with ``followme evaluate``'s runner on the
@@ -51,7 +52,7 @@ class DaggerConfig:
     """DART-perturbed demonstrations (``followme simulate --perturb``) for the weak policy."""
     round_seeds: tuple[int, ...] = (11, 12, 13)
     """One autonomous session per seed and round scenario, per replicate."""
-    round_scenarios: tuple[str, ...] = ("random",)
+    round_scenarios: tuple[str, ...] = ("corners",)
     """Where the round drives: ``random`` or ``corners`` paths of ``round_s`` each (other seeds than
     the demonstration's: new paths), or named courses driven once each (the experiments' own courses, for
     a round practised where the policy is then evaluated, with other seeds than the evaluation's)."""
