@@ -146,6 +146,7 @@ class SessionWriter:
         self.flushes = 0
         self._mode_ticks: dict[int, int] = {}
         self._interventions = 0
+        self._event_counts: dict[str, int] = {}
         try:
             self._stream: IO[bytes] = open(self.path, "xb")  # noqa: SIM115 - closed by the writer thread
         except OSError as exc:
@@ -370,6 +371,8 @@ class SessionWriter:
         mode = int(tick.mode)
         self._mode_ticks[mode] = self._mode_ticks.get(mode, 0) + 1
         self._interventions += (int(tick.flags) & _INTERVENTION) != 0
+        for event in tick.events:
+            self._event_counts[event.kind.value] = self._event_counts.get(event.kind.value, 0) + 1
 
     def _write_job(self, job: _MetadataJob | _AttachmentJob) -> None:
         if isinstance(job, _MetadataJob):
@@ -400,6 +403,7 @@ class SessionWriter:
                 "messages": str(self.messages_written),
                 "mode_ticks": json.dumps(modes),
                 "interventions": str(self._interventions),
+                "event_counts": json.dumps(self._event_counts, sort_keys=True),
             },
         )
         self._mcap.finish()  # type: ignore[no-untyped-call]

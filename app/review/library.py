@@ -1,0 +1,155 @@
+"""The session library: what ``followme review`` lists, from summaries and metadata only.
+
+Opening a folder of sessions must be fast and must never fail on one bad file. Each ``.mcap`` is read
+through :func:`recorder.reader.read_summary` (the summary section and the metadata records: no
+message is decoded), which gives the name, date, duration, the operator's notes and the policy used,
+and the ``followme.stats`` record the writer adds at close gives the tick share per mode, the
+intervention ticks and the event counts (e-stops, takeovers). A file that cannot be listed is kept in
+the list with its status and the reason, so the operator sees it and can recover it
+(``followme recover``): ``truncated`` (the recorder did not close it: a crash or a power cut),
+``corrupt``, ``not-mcap`` or ``not-a-session``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Iterable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from recorder.errors import (
+    CorruptSessionError,
+    NotASessionError,
+    NotMcapError,
+    SessionError,
+    TruncatedSessionError,
+)
+from recorder.metadata import STATS_RECORD
+from recorder.reader import SessionSummary, read_summary
+
+STATUS_BY_ERROR: tuple[tuple[type[SessionError], str], ...] = (
+    (TruncatedSessionError, "truncated"),
+    (CorruptSessionError, "corrupt"),
+    (NotMcapError, "not-mcap"),
+    (NotASessionError, "not-a-session"),
+)
+
+
+@dataclass(frozen=True)
+class LibraryEntry:
+    """One file of the library: a session's headline figures, or why it cannot be listed."""
+
+    path: str
+    status: str
+    """``ok``, or why not: ``truncated``, ``corrupt``, ``not-mcap``, ``not-a-session``, ``unreadable``."""
+    reason: str = ""
+    file_size: int = 0
+    name: str = ""
+    start: str | None = None
+    """ISO 8601 (UTC) of the first tick."""
+    duration_s: float = 0.0
+    ticks: int = 0
+    modes: dict[str, float] = field(default_factory=dict)
+    """Share of ticks per mode (from ``followme.stats``; empty for files written without it)."""
+    intervention_ticks: int | None = None
+    events: dict[str, int] = field(default_factory=dict)
+    """Event counts by kind (``estop``, ``takeover``, ...), when the writer recorded them."""
+    policy: str = ""
+    notes: str = ""
+    source: str = ""
+    """What made it (the ``source`` metadata: ``simulator``, ``radios``, an importer...)."""
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok"
+
+    @property
+    def recoverable(self) -> bool:
+        """A truncated session's ticks can be salvaged with ``followme recover``."""
+        return self.status == "truncated"
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def list_entry(path: str | os.PathLike[str]) -> LibraryEntry:
+    """One file's entry; never raises for a bad file (its status and reason say what is wrong)."""
+    name = os.fspath(path)
+    try:
+        summary = read_summary(name)
+    except SessionError as exc:
+        status = next((s for kind, s in STATUS_BY_ERROR if isinstance(exc, kind)), "unreadable")
+        return LibraryEntry(name, status, str(exc), file_size=_size(name))
+    except OSError as exc:
+        return LibraryEntry(name, "unreadable", f"{name}: {exc.strerror or exc}", file_size=_size(name))
+    return _entry(summary)
+
+
+def scan_library(sources: Iterable[str | os.PathLike[str]]) -> list[LibraryEntry]:
+    """Every ``.mcap`` in the given folders (not their subfolders) and files, oldest first.
+
+    Sessions sort by their first tick; files that cannot be listed come last, by name.
+    """
+    paths: list[Path] = []
+    for source in sources:
+        path = Path(source)
+        if path.is_dir():
+            paths.extend(sorted(p for p in path.glob("*.mcap") if p.is_file()))
+        else:
+            paths.append(path)
+    entries = [list_entry(p) for p in dict.fromkeys(paths)]
+    return sorted(entries, key=lambda e: (not e.ok, e.start or "", e.path))
+
+
+def _entry(summary: SessionSummary) -> LibraryEntry:
+    meta = summary.metadata
+    stats = _stats(summary)
+    ticks = summary.tick_count
+    mode_ticks = _json_dict(stats.get("mode_ticks"))
+    total = sum(mode_ticks.values())
+    interventions = stats.get("interventions")
+    return LibraryEntry(
+        path=summary.path,
+        status="ok",
+        file_size=summary.file_size,
+        name=meta.get("session_name", "") or Path(summary.path).stem,
+        start=summary.start_iso if ticks else None,
+        duration_s=summary.duration_s,
+        ticks=ticks,
+        modes={mode: n / total for mode, n in mode_ticks.items() if n} if total else {},
+        intervention_ticks=int(interventions) if interventions and interventions.isdigit() else None,
+        events=_json_dict(stats.get("event_counts")),
+        policy=meta.get("policy", ""),
+        notes=meta.get("operator_notes", ""),
+        source=meta.get("source", ""),
+    )
+
+
+def _stats(summary: SessionSummary) -> dict[str, str]:
+    """The writer's ``followme.stats`` record, when it counts this file's ticks."""
+    for name, data in reversed(summary.metadata_records):
+        if name == STATS_RECORD and data.get("ticks") == str(summary.tick_count):
+            return data
+    return {}
+
+
+def _json_dict(text: str | None) -> dict[str, int]:
+    try:
+        parsed = json.loads(text) if text else {}
+    except ValueError:
+        return {}
+    if not isinstance(parsed, dict):
+        return {}
+    return {str(k): int(v) for k, v in parsed.items() if isinstance(v, int)}
+
+
+def _size(path: str) -> int:
+    try:
+        return os.path.getsize(path)
+    except OSError:
+        return 0
+
+
+__all__ = ["LibraryEntry", "list_entry", "scan_library"]
