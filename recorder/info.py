@@ -14,7 +14,6 @@ from typing import Any
 
 import numpy as np
 
-from recorder.metadata import STATS_RECORD
 from recorder.model import Mode
 from recorder.reader import SessionSummary, read_session, read_summary
 
@@ -75,15 +74,12 @@ def format_info(info: dict[str, Any]) -> str:
 
 def _mode_counts(summary: SessionSummary) -> dict[str, int]:
     """Ticks per mode name: from ``followme.stats`` when it matches the tick count, else by decoding."""
-    for name, data in reversed(summary.metadata_records):
-        if name == STATS_RECORD and data.get("ticks") == str(summary.tick_count):
-            try:
-                parsed = json.loads(data["mode_ticks"])
-            except (KeyError, ValueError):
-                break
-            if isinstance(parsed, dict):
-                return {str(k): int(v) for k, v in parsed.items()}
-            break
+    try:
+        parsed = json.loads(summary.stats["mode_ticks"])
+    except (KeyError, ValueError):
+        parsed = None
+    if isinstance(parsed, dict):
+        return {str(k): int(v) for k, v in parsed.items()}
     modes = read_session(summary.path, strict=True).mode
     values, counts = np.unique(modes, return_counts=True)
     out = {m.name.lower(): 0 for m in Mode}

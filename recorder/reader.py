@@ -27,7 +27,7 @@ from recorder.arrays import SessionArrays
 from recorder.columns import BATCH_MESSAGES, COLUMNS, TopicBuffer, assemble
 from recorder.errors import CorruptSessionError, NotASessionError, SessionError, TruncatedSessionError
 from recorder.mcapio import ChannelGroups, McapScanner, check_magic, has_footer
-from recorder.metadata import SESSION_RECORD, merged_metadata, ns_to_iso
+from recorder.metadata import SESSION_RECORD, STATS_RECORD, merged_metadata, ns_to_iso
 from recorder.schemas import TICK_TOPIC
 
 
@@ -71,6 +71,15 @@ class SessionSummary:
     @property
     def duration_s(self) -> float:
         return (self.end_ns - self.start_ns) / 1e9 if self.tick_count else 0.0
+
+    @property
+    def stats(self) -> dict[str, str]:
+        """The writer's ``followme.stats`` record when it counts this file's ticks; ``{}`` for a file
+        written without one (another tool) or whose ticks it no longer counts (a recovered file)."""
+        for name, data in reversed(self.metadata_records):
+            if name == STATS_RECORD and data.get("ticks") == str(self.tick_count):
+                return data
+        return {}
 
     @property
     def start_iso(self) -> str:

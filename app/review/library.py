@@ -26,7 +26,6 @@ from recorder.errors import (
     SessionError,
     TruncatedSessionError,
 )
-from recorder.metadata import STATS_RECORD
 from recorder.reader import SessionSummary, read_summary
 
 STATUS_BY_ERROR: tuple[tuple[type[SessionError], str], ...] = (
@@ -105,7 +104,7 @@ def scan_library(sources: Iterable[str | os.PathLike[str]]) -> list[LibraryEntry
 
 def _entry(summary: SessionSummary) -> LibraryEntry:
     meta = summary.metadata
-    stats = _stats(summary)
+    stats = summary.stats
     ticks = summary.tick_count
     mode_ticks = _json_dict(stats.get("mode_ticks"))
     total = sum(mode_ticks.values())
@@ -125,14 +124,6 @@ def _entry(summary: SessionSummary) -> LibraryEntry:
         notes=meta.get("operator_notes", ""),
         source=meta.get("source", ""),
     )
-
-
-def _stats(summary: SessionSummary) -> dict[str, str]:
-    """The writer's ``followme.stats`` record, when it counts this file's ticks."""
-    for name, data in reversed(summary.metadata_records):
-        if name == STATS_RECORD and data.get("ticks") == str(summary.tick_count):
-            return data
-    return {}
 
 
 def _json_dict(text: str | None) -> dict[str, int]:
