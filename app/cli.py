@@ -35,6 +35,8 @@ from app.cli_experiments import add_parsers as add_experiment_parsers
 from app.cli_experiments import cmd_dagger, cmd_evaluate, cmd_shadow, cmd_table1, cmd_table2
 from app.cli_live import add_parsers as add_live_parsers
 from app.cli_live import cmd_live
+from app.cli_review import add_parsers as add_review_parsers
+from app.cli_review import cmd_compare, cmd_review
 
 
 def _build_parser() -> argparse.ArgumentParser:
@@ -47,6 +49,7 @@ def _build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-v", "--verbose", action="store_true", help="log more on stderr")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     add_live_parsers(sub)
+    add_review_parsers(sub)
 
     sim = sub.add_parser(
         "simulate",
@@ -252,6 +255,8 @@ _COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
     "dagger": cmd_dagger,
     "demo": cmd_live,
     "run": cmd_live,
+    "review": cmd_review,
+    "compare": cmd_compare,
 }
 
 

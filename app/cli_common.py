@@ -74,6 +74,33 @@ def scenario_list(text: str) -> tuple[str, ...]:
     return names
 
 
+def port_number(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a port number, got {text!r}") from None
+    if not 0 <= value <= 65535:
+        raise argparse.ArgumentTypeError(f"port must be 0-65535, got {value}")
+    return value
+
+
+def add_serve_arguments(p: argparse.ArgumentParser, default_port: int = 8080) -> None:
+    """``--host``, ``--port`` and ``--token`` of the commands that serve a browser UI."""
+    p.add_argument(
+        "--host",
+        default="127.0.0.1",
+        help="address to serve on (default 127.0.0.1; "
+        "0.0.0.0 for a tablet on the same network: a token is then required)",
+    )
+    p.add_argument(
+        "--port",
+        type=port_number,
+        default=default_port,
+        help=f"port (default {default_port}; 0: any free one)",
+    )
+    p.add_argument("--token", default=None, help="access token (generated when serving off localhost)")
+
+
 def add_json(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--json", action="store_true", help="print exactly one JSON object on stdout (logs go to stderr)"
@@ -93,8 +120,10 @@ __all__ = [
     "EXIT_OK",
     "BadInputError",
     "add_json",
+    "add_serve_arguments",
     "emit",
     "non_negative_int",
+    "port_number",
     "positive_float",
     "positive_int",
     "seed_list",

@@ -9,28 +9,11 @@ import threading
 from pathlib import Path
 from typing import Any
 
-from app.cli_common import EXIT_OK, BadInputError, non_negative_int, positive_float
-
-
-def _port(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a port number, got {text!r}") from None
-    if not 0 <= value <= 65535:
-        raise argparse.ArgumentTypeError(f"port must be 0-65535, got {value}")
-    return value
+from app.cli_common import EXIT_OK, BadInputError, add_serve_arguments, non_negative_int, positive_float
 
 
 def _common(p: argparse.ArgumentParser) -> None:
-    p.add_argument(
-        "--host",
-        default="127.0.0.1",
-        help="address to serve on (default 127.0.0.1; "
-        "0.0.0.0 for a tablet on the same network: a token is then required)",
-    )
-    p.add_argument("--port", type=_port, default=8080, help="port (default 8080; 0: any free one)")
-    p.add_argument("--token", default=None, help="access token (generated when serving off localhost)")
+    add_serve_arguments(p)
     p.add_argument(
         "--sessions",
         type=Path,

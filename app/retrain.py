@@ -51,6 +51,8 @@ class RetrainStatus:
     metrics: dict[str, Any] = field(default_factory=dict)
     by_source: dict[str, Any] = field(default_factory=dict)
     """Pairs and weight per source (demonstration, intervention, policy) the policy was trained on."""
+    excluded_ticks: int = 0
+    """Ticks left out because a reviewer labelled them ``exclude`` (``followme review``)."""
 
 
 def yield_cpu() -> str:
@@ -80,6 +82,7 @@ def _child(request: RetrainRequest, out: str, events: Any, cancel: Any) -> None:
     try:
         from trainer.checkpoint import save_checkpoint
         from trainer.config import TrainConfig
+        from trainer.dataset import LABEL_REASON
         from trainer.errors import TrainingCancelledError
         from trainer.train import train
 
@@ -102,7 +105,16 @@ def _child(request: RetrainRequest, out: str, events: Any, cancel: Any) -> None:
             return
         save_checkpoint(result, Path(out))
         by_source = result.data.get("by_source", {})
-        events.put({"type": "done", "checkpoint": out, "metrics": result.metrics(), "by_source": by_source})
+        excluded = int(result.data.get("dropped", {}).get(LABEL_REASON, 0))
+        events.put(
+            {
+                "type": "done",
+                "checkpoint": out,
+                "metrics": result.metrics(),
+                "by_source": by_source,
+                "excluded_ticks": excluded,
+            }
+        )
     except Exception as exc:  # a bad session, too few pairs, a full disk: say it, do not crash the UI
         events.put({"type": "failed", "message": f"{type(exc).__name__}: {exc}"})
 
@@ -157,6 +169,7 @@ class RetrainJob:
         elif kind == "done":
             s.state, s.checkpoint, s.metrics = "done", event["checkpoint"], event["metrics"]
             s.by_source = event.get("by_source", {})
+            s.excluded_ticks = int(event.get("excluded_ticks", 0))
             s.message = "trained"
         elif kind == "cancelled":
             s.state, s.message = "cancelled", "cancelled"
@@ -200,6 +213,7 @@ class PolicyRegistry:
             "request": asdict(request),
             "metrics": status.metrics,
             "by_source": status.by_source,
+            "excluded_ticks": status.excluded_ticks,
         }
         entries = [*self.entries(), entry]
         tmp = self.folder / "index.json.tmp"

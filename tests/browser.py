@@ -49,3 +49,9 @@ def chromium() -> Iterator[Any]:
             yield browser
         finally:
             browser.close()
+
+
+def choose(page: Any, label: str, option: str) -> None:
+    """Pick ``option`` in the viser dropdown labelled ``label``, as a person does."""
+    page.locator("input.mantine-Select-input").and_(page.get_by_label(label, exact=True)).click()
+    page.get_by_role("option", name=option, exact=True).click()

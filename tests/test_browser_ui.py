@@ -18,7 +18,7 @@ import pytest
 from app.ui.server import LiveUI
 from recorder.model import Mode, TickFlag
 from recorder.reader import read_session
-from tests.browser import chromium, require_browser
+from tests.browser import choose, chromium, require_browser
 from tests.live_helpers import live_chair, wait_until
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
@@ -236,16 +236,10 @@ def test_gamepad_drives_only_while_the_deadman_is_held(browser: Any, tmp_path: P
         page.close()
 
 
-def _choose(page: Any, label: str, option: str) -> None:
-    """Pick ``option`` in the viser dropdown labelled ``label``, as a person does."""
-    page.locator("input.mantine-Select-input").and_(page.get_by_label(label, exact=True)).click()
-    page.get_by_role("option", name=option, exact=True).click()
-
-
 def _retrain(page: Any, ui: LiveUI, weighting: str) -> dict[str, Any]:
     """Pick the weighting, click Retrain, see the progress, wait for the candidate; its registry entry."""
     before = len(ui.runtime.registry.entries())
-    _choose(page, "Weighting", weighting)
+    choose(page, "Weighting", weighting)
     page.get_by_role("button", name="Retrain").click()
     page.get_by_text("epoch").first.wait_for(timeout=60_000)  # progress from the child process
     page.get_by_text("Loaded as the shadow candidate").wait_for(timeout=180_000)
@@ -285,7 +279,7 @@ def test_end_to_end_demo_retrain_shadow_autonomous_takeover_weighted_retrain(
         # 3. autonomous, recorded; inject a takeover from the keyboard, let go, resume
         page.get_by_role("button", name="Start recording").click()
         assert wait_until(lambda: runtime.recording.recording, 5.0)
-        _choose(page, "Mode", "autonomous")
+        choose(page, "Mode", "autonomous")
         assert wait_until(lambda: runtime.loop.mode is Mode.AUTONOMOUS, 5.0)
         time.sleep(2.0)
         frame.locator("#readout").click()
@@ -299,7 +293,7 @@ def test_end_to_end_demo_retrain_shadow_autonomous_takeover_weighted_retrain(
         time.sleep(6.0)
         page.get_by_role("button", name="Stop recording").click()
         assert wait_until(lambda: not runtime.recording.recording, 5.0)
-        _choose(page, "Mode", "manual")  # the operator drives again while the next policy trains
+        choose(page, "Mode", "manual")  # the operator drives again while the next policy trains
         assert wait_until(lambda: runtime.loop.mode is Mode.MANUAL, 5.0)
         driven = runtime.recording.sessions[-1].path
         arrays = read_session(driven)

@@ -4,8 +4,11 @@ Which ticks become pairs
     The ticks on which a human drove (every ``manual`` and ``shadow`` tick, and the interventions of
     ``autonomous`` and ``baseline``), with a finite, fresh operator command, and, with
     ``policy_pairs``, the policy's own autonomous ticks (:mod:`trainer.pairs`); and the observation
-    must be usable (:mod:`trainer.features`). Every other tick is left out, and each left-out tick is
-    counted under exactly one reason (:class:`SessionReport`), so ``ticks == pairs + sum(dropped)``.
+    must be usable (:mod:`trainer.features`). A tick inside a segment that a reviewer labelled
+    ``exclude`` (``recorder.labels``: the ``NAME.labels.json`` beside the session) is no pair either,
+    although it stays context for the windows after it (its observation is real; its command is what
+    was judged bad). Every other tick is left out, and each left-out tick is counted under exactly one
+    reason (:class:`SessionReport`), so ``ticks == pairs + sum(dropped)``.
 
 Segments and windows
     A model sees a *window*: the feature vectors of the last ``window`` ticks up to and including the
@@ -44,6 +47,7 @@ import numpy.typing as npt
 
 from recorder.arrays import SessionArrays
 from recorder.errors import SessionError
+from recorder.labels import LabelsError, SessionLabels, load_labels
 from recorder.model import TICK_PERIOD_S
 from recorder.reader import read_session
 from trainer.errors import DatasetError
@@ -62,6 +66,10 @@ from trainer.features import (
 )
 from trainer.pairs import PAIR_REASONS, pair_candidates
 from trainer.segments import continuity_breaks, segment_features
+
+LABEL_REASON = "excluded_by_label"
+"""A candidate pair inside a segment labelled ``exclude``."""
+LEFT_OUT_REASONS = (*PAIR_REASONS, LABEL_REASON, *DROP_REASONS)
 
 F32 = npt.NDArray[np.float32]
 F64 = npt.NDArray[np.float64]
@@ -83,6 +91,8 @@ class DatasetConfig:
     gap_factor: float = 1.5
     policy_pairs: bool = False
     """Also the policy's own autonomous ticks, labelled with its command (Sirius-style retraining)."""
+    use_labels: bool = True
+    """Leave out the ticks of segments labelled ``exclude`` in the session's labels file."""
 
     def __post_init__(self) -> None:
         check_input_set(self.inputs)
@@ -114,7 +124,7 @@ class SessionReport:
     """Pairs that are interventions."""
     segments: int
     dropped: dict[str, int]
-    """Per reason (:data:`PAIR_REASONS` then :data:`DROP_REASONS`), ticks left out."""
+    """Per reason (:data:`PAIR_REASONS`, :data:`LABEL_REASON`, :data:`DROP_REASONS`), ticks left out."""
     duration_s: float
     mean_following_distance_m: float
     """Mean ``(r1 + r2) / 2`` over the pairs (NaN without pairs)."""
@@ -248,7 +258,7 @@ class Dataset:
 
     def dropped(self) -> dict[str, int]:
         """Left-out ticks per reason, summed over the sessions."""
-        total = dict.fromkeys((*PAIR_REASONS, *DROP_REASONS), 0)
+        total = dict.fromkeys(LEFT_OUT_REASONS, 0)
         for s in self.sessions:
             for k, v in s.report.dropped.items():
                 total[k] += v
@@ -310,9 +320,13 @@ def session_data(arrays: SessionArrays, config: DatasetConfig) -> SessionData:
     features, segment_start = segment_features(usable, breaks, raw, config.hold_ticks)
 
     pairs = pair_candidates(arrays, config.max_human_age_s, config.policy_pairs)
-    counts = dict.fromkeys((*PAIR_REASONS, *DROP_REASONS), 0)
+    counts = dict.fromkeys(LEFT_OUT_REASONS, 0)
     counts.update(pairs.counts)
     left = pairs.candidate
+    if config.use_labels:
+        excluded = session_labels(arrays).excluded_mask(arrays.stamp_ns)
+        counts[LABEL_REASON] = int((left & excluded).sum())
+        left = left & ~excluded
     for i in np.flatnonzero(left & ~usable):
         counts[reasons[i]] += 1
     rows = np.flatnonzero(left & usable).astype(np.int64)
@@ -353,6 +367,16 @@ def session_data(arrays: SessionArrays, config: DatasetConfig) -> SessionData:
     )
 
 
+def session_labels(arrays: SessionArrays) -> SessionLabels:
+    """The labels beside the session's file (none for arrays that came from no file)."""
+    if not arrays.path or not os.path.exists(arrays.path):
+        return SessionLabels(Path(arrays.path).name)
+    try:
+        return load_labels(arrays.path)
+    except LabelsError as exc:
+        raise DatasetError(arrays.path, f"its labels cannot be used: {exc}") from exc
+
+
 def build_dataset(sessions: Sequence[str | os.PathLike[str]], config: DatasetConfig) -> Dataset:
     """All pairs of ``sessions`` (in the order given). Raises :class:`DatasetError` with no pairs at all."""
     if not sessions:
@@ -390,6 +414,8 @@ def dataset_from_sessions(data: list[SessionData], config: DatasetConfig) -> Dat
 
 
 __all__ = [
+    "LABEL_REASON",
+    "LEFT_OUT_REASONS",
     "PAIR_REASONS",
     "Dataset",
     "DatasetConfig",
@@ -399,4 +425,5 @@ __all__ = [
     "dataset_from_sessions",
     "load_session",
     "session_data",
+    "session_labels",
 ]

@@ -58,7 +58,7 @@ def run_figure(series: RunSeries, path: Path, *, title: str, target_distance_m: 
     speed.grid(True, alpha=0.3)
 
     fig.suptitle(title)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def boxplots(
@@ -86,7 +86,7 @@ def boxplots(
         ax.grid(True, axis="y", alpha=0.3)
     fig.suptitle(title)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def _pooled(runs: Sequence[RunSeries], quantity: str) -> Any:
@@ -105,11 +105,11 @@ def _source(source: str) -> str:
     )
 
 
-def _save(fig: Any, path: Path) -> Path:
+def save_figure(fig: Any, path: Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
 
 
-__all__ = ["boxplots", "run_figure"]
+__all__ = ["boxplots", "plt", "run_figure", "save_figure"]

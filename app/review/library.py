@@ -15,7 +15,7 @@ from __future__ import annotations
 import json
 import os
 from collections.abc import Iterable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +26,7 @@ from recorder.errors import (
     SessionError,
     TruncatedSessionError,
 )
+from recorder.labels import LabelsError, load_labels
 from recorder.reader import SessionSummary, read_summary
 
 STATUS_BY_ERROR: tuple[tuple[type[SessionError], str], ...] = (
@@ -59,6 +60,9 @@ class LibraryEntry:
     notes: str = ""
     source: str = ""
     """What made it (the ``source`` metadata: ``simulator``, ``radios``, an importer...)."""
+    labels: dict[str, int] = field(default_factory=dict)
+    """Review labels beside the file, counted by kind (``exclude``, ``tag``); ``{"unreadable": 1}``
+    when its labels file is damaged."""
 
     @property
     def ok(self) -> bool:
@@ -83,7 +87,18 @@ def list_entry(path: str | os.PathLike[str]) -> LibraryEntry:
         return LibraryEntry(name, status, str(exc), file_size=_size(name))
     except OSError as exc:
         return LibraryEntry(name, "unreadable", f"{name}: {exc.strerror or exc}", file_size=_size(name))
-    return _entry(summary)
+    return replace(_entry(summary), labels=_label_counts(name))
+
+
+def _label_counts(path: str) -> dict[str, int]:
+    try:
+        segments = load_labels(path).segments
+    except LabelsError:
+        return {"unreadable": 1}
+    counts: dict[str, int] = {}
+    for segment in segments:
+        counts[segment.kind] = counts.get(segment.kind, 0) + 1
+    return counts
 
 
 def scan_library(sources: Iterable[str | os.PathLike[str]]) -> list[LibraryEntry]:

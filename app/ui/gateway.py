@@ -12,9 +12,10 @@ address. Every request passes the same checks before anything is served:
   header's host equals ``Host``), so another site open in the same browser cannot drive the chair.
 
 The teleop page's script, worker and style are the only things served without the token (code, no
-state). Then it routes: ``/teleop.html`` and those files from ``web_assets/``; the socket at
-``/teleop/ws`` to the :class:`~app.teleop.TeleopHub` (JSON messages, see ``docs/ui.md``); everything
-else is relayed to viser, page and socket, unchanged.
+state). Then it routes: ``/teleop.html``, the review plots page and their files from ``web_assets/``;
+the socket at ``/teleop/ws`` to the :class:`~app.teleop.TeleopHub` (JSON messages, see
+``docs/ui.md``) when there is one (a live chair, not ``followme review``); any socket path given in
+``sockets`` to its handler; everything else is relayed to viser, page and socket, unchanged.
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ import http
 import json
 import logging
 import threading
-from collections.abc import Callable
+from collections.abc import Awaitable, Callable, Mapping
 from http.cookies import CookieError, SimpleCookie
 from pathlib import Path
 from typing import Any
@@ -53,6 +54,9 @@ _ASSETS = {
     "/teleop.js": ("teleop.js", "application/javascript"),
     "/teleop-worker.js": ("teleop-worker.js", "application/javascript"),
     "/teleop.css": ("teleop.css", "text/css; charset=utf-8"),
+    "/review-plots.html": ("review-plots.html", "text/html; charset=utf-8"),
+    "/review-plots.js": ("review-plots.js", "application/javascript"),
+    "/review-plots.css": ("review-plots.css", "text/css; charset=utf-8"),
 }
 _PUBLIC = frozenset({"/teleop.js", "/teleop.css", "/teleop-worker.js"})
 """Code and style only (no state, no control): served without the token, because the teleop frame on
@@ -76,21 +80,27 @@ def _forbidden(reason: str) -> Response:
     return Response(http.HTTPStatus.FORBIDDEN.value, "Forbidden", headers, body)
 
 
+SocketHandler = Callable[[ServerConnection], Awaitable[None]]
+"""Serves one accepted WebSocket (already past the token and Origin checks) until it closes."""
+
+
 class Gateway:
     """The public HTTP + WebSocket server, on its own thread with its own asyncio loop."""
 
     def __init__(
         self,
         *,
-        hub: TeleopHub,
+        hub: TeleopHub | None,
         viser_port: int,
-        state: Callable[[], dict[str, Any]],
+        state: Callable[[], dict[str, Any]] | None = None,
         host: str = "127.0.0.1",
         port: int = 8080,
         token: str | None = None,
         assets: Path | None = None,
+        sockets: Mapping[str, SocketHandler] | None = None,
     ) -> None:
         self.hub = hub
+        self._sockets = dict(sockets or {})
         self.viser_port = viser_port
         self._state = state
         self.host = host
@@ -265,8 +275,10 @@ class Gateway:
 
     async def _handle(self, connection: ServerConnection) -> None:
         path = urlsplit(connection.request.path if connection.request else "/").path
-        if path == TELEOP_SOCKET:
+        if path == TELEOP_SOCKET and self.hub is not None:
             await self._teleop(connection)
+        elif path in self._sockets:
+            await self._sockets[path](connection)
         else:
             await self._relay_socket(connection)
 
@@ -300,6 +312,7 @@ class Gateway:
     # -- the teleop socket --------------------------------------------------------------------------------
 
     async def _teleop(self, connection: ServerConnection) -> None:
+        assert self.hub is not None
         request = connection.request
         query = parse_qs(urlsplit(request.path).query) if request else {}
         name = query.get("name", ["browser"])[0]
@@ -337,6 +350,7 @@ class Gateway:
         except (ValueError, KeyError, TypeError):
             return {"type": "error", "message": "expected a JSON object with a 'type'"}
         hub = self.hub
+        assert hub is not None
         if kind == "cmd":
             try:
                 seq = int(data["seq"])
@@ -367,7 +381,7 @@ class Gateway:
 
     async def _push_state(self, connection: ServerConnection, client_id: int) -> None:
         with contextlib.suppress(websockets.exceptions.ConnectionClosed):
-            while True:
+            while self.hub is not None and self._state is not None:
                 driver = self.hub.driver
                 state = {
                     "type": "state",
@@ -380,4 +394,4 @@ class Gateway:
                 await asyncio.sleep(STATE_PERIOD_S)
 
 
-__all__ = ["TELEOP_FRAME_PATH", "TELEOP_SOCKET", "TOKEN_COOKIE", "Gateway", "assets_folder"]
+__all__ = ["TELEOP_FRAME_PATH", "TELEOP_SOCKET", "TOKEN_COOKIE", "Gateway", "SocketHandler", "assets_folder"]

@@ -17,6 +17,7 @@ import viser
 
 from app.live import LiveRuntime
 from app.retrain import RetrainRequest, todays_sessions
+from recorder.labels import LabelsError, load_labels
 from recorder.model import Mode
 
 
@@ -35,6 +36,17 @@ def sources_text(by_source: dict[str, Any]) -> str:
     if intervention is not None:
         text += f"; interventions carry {100 * float(intervention['weight_share']):.0f} % of the weight"
     return text
+
+
+def session_label(path: Path) -> str:
+    """A session's checkbox label: its name, and how many segments review labels exclude."""
+    try:
+        excluded = len(load_labels(path).excluded)
+    except LabelsError:
+        return f"{path.name} · labels unreadable (training it fails)"
+    if not excluded:
+        return path.name
+    return f"{path.name} · {excluded} excluded segment{'s' if excluded > 1 else ''}"
 
 
 def current_test_mse(runtime: LiveRuntime) -> float | None:
@@ -81,9 +93,12 @@ class RetrainPanel:
         """One checkbox per session recorded today (new ones ticked), in the sessions folder."""
         for path in todays_sessions(self.runtime.config.sessions):
             key = str(path)
+            label = session_label(path)
             if key not in self._boxes:
                 with self.sessions_folder:
-                    self._boxes[key] = self.server.gui.add_checkbox(path.name, initial_value=True)
+                    self._boxes[key] = self.server.gui.add_checkbox(label, initial_value=True)
+            elif self._boxes[key].label != label:
+                self._boxes[key].label = label
 
     def refresh_policies(self) -> None:
         names = tuple(e["path"] for e in self.runtime.registry.entries()) or ("–",)
@@ -152,6 +167,10 @@ class RetrainPanel:
             )
             if sources := sources_text(status.by_source):
                 self.message.content += f" It was {sources}."
+            if status.excluded_ticks:
+                self.message.content += (
+                    f" {status.excluded_ticks} ticks were left out by review labels (exclude)."
+                )
             self.refresh_policies()
         elif status is not None and status.state in ("failed", "cancelled"):
             self.message.content = f"**Retrain {status.state}:** {status.message}"
@@ -161,4 +180,4 @@ class RetrainPanel:
         self.refresh_sessions()
 
 
-__all__ = ["RetrainPanel", "current_test_mse", "sources_text"]
+__all__ = ["RetrainPanel", "current_test_mse", "session_label", "sources_text"]

@@ -36,7 +36,7 @@ def _unit_circle() -> np.ndarray:
     return np.stack([points[:-1], points[1:]], axis=1).astype(np.float32)
 
 
-def _polyline(points: list[tuple[float, float]], z: float = 0.02) -> np.ndarray:
+def polyline(points: list[tuple[float, float]], z: float = 0.02) -> np.ndarray:
     if len(points) < 2:
         points = [(0.0, 0.0), (0.0, 0.0)]
     arr = np.asarray(points, dtype=np.float32)
@@ -76,18 +76,24 @@ def reading_colour(reading: UwbReading, max_age_s: float) -> tuple[int, int, int
     return GREEN if reading.age_s <= max_age_s else AMBER
 
 
-class ScenePanel:
-    """Scene nodes and their per-frame update (called from the UI thread at 20-30 Hz)."""
+Trails = dict[str, list[tuple[float, float]]]
+"""World-frame polylines by name: ``chair``, ``leader`` (truth) and ``estimate``."""
+
+
+class SceneView:
+    """The scene's nodes, and :meth:`draw`, which shows one tick at one chair pose.
+
+    The live panel (:class:`ScenePanel`) draws the newest tick; the session review draws whatever
+    tick its playhead is on. Only what changed is sent to the browser.
+    """
 
     def __init__(
         self,
         server: viser.ViserServer,
-        state: LiveState,
         mounts: tuple[RadioMount, RadioMount],
         *,
         fresh_s: float = 0.15,
     ) -> None:
-        self.state = state
         self.mounts = mounts
         self.fresh_s = fresh_s
         scene = server.scene
@@ -154,69 +160,72 @@ class ScenePanel:
         )
         self._trail_chair = scene.add_line_segments(
             "/world/trail_chair",
-            points=_polyline([]),
+            points=polyline([]),
             colors=(90, 110, 160),
             thickness=2.0,
             thickness_units="screen",
         )
         self._trail_leader = scene.add_line_segments(
             "/world/trail_leader",
-            points=_polyline([]),
+            points=polyline([]),
             colors=(40, 40, 40),
             thickness=2.0,
             thickness_units="screen",
         )
         self._trail_estimate = scene.add_line_segments(
             "/world/trail_estimate",
-            points=_polyline([]),
+            points=polyline([]),
             colors=(240, 120, 20),
             thickness=1.5,
             thickness_units="screen",
         )
         self._intended = scene.add_line_segments(
             "/world/intended",
-            points=_polyline([]),
+            points=polyline([]),
             colors=(40, 160, 90),
             thickness=3.0,
             thickness_units="screen",
             visible=False,
         )
-        self._frames = 0
         self._colours: list[tuple[int, int, int] | None] = [None, None]
 
-    def update(self) -> None:
-        tick = self.state.tick
-        if tick is None:
-            return
-        pose = self.state.chair_pose
+    def leader_estimate(self, tick: Tick, pose: Pose2D) -> tuple[float, float] | None:
+        """The radios' fused estimate of the leader, in the world frame (``None``: no fix)."""
+        estimate = estimate_leader(tick.observation, self.mounts, max_age_s=self.fresh_s)
+        if estimate is None:
+            return None
+        return chair_to_world(pose.x, pose.y, pose.yaw, *estimate)
+
+    def draw(
+        self,
+        tick: Tick,
+        pose: Pose2D,
+        estimate: tuple[float, float] | None,
+        trails: Trails | None = None,
+    ) -> None:
+        """Show ``tick`` with the chair at ``pose``; ``trails`` replaces the trails when given."""
         offset = (-pose.x, -pose.y) if self.follow.value else (0.0, 0.0)
         self._world.position = (offset[0], offset[1], 0.0)
         self._chair.position = (pose.x + offset[0], pose.y + offset[1], 0.0)
         self._chair.wxyz = _yaw_quaternion(pose.yaw)
         self._update_radios(tick)
-        estimate = estimate_leader(tick.observation, self.mounts, max_age_s=self.fresh_s)
         if estimate is not None:
-            wx, wy = chair_to_world(pose.x, pose.y, pose.yaw, *estimate)
-            self._estimate.position = (wx, wy, 0.9)
+            self._estimate.position = (estimate[0], estimate[1], 0.9)
             _show(self._estimate, True)
-            if tick.index % 5 == 0:
-                self.state.add_estimate(wx, wy)
         else:
             _show(self._estimate, False)
         if tick.controller is not None and tick.controller.finite:
-            self._intended.points = _polyline(intended_path(pose, tick.controller), z=0.05)
+            self._intended.points = polyline(intended_path(pose, tick.controller), z=0.05)
             _show(self._intended, True)
         else:
             _show(self._intended, False)
         if tick.truth is not None:
             self._leader.position = (tick.truth.leader.x, tick.truth.leader.y, 0.9)
-            _show(self._leader, True)
-        self._frames += 1
-        if self._frames % 5 == 0:
-            trails = self.state.trails()
-            self._trail_chair.points = _polyline(trails["chair"])
-            self._trail_leader.points = _polyline(trails["leader"])
-            self._trail_estimate.points = _polyline(trails["estimate"], z=0.03)
+        _show(self._leader, tick.truth is not None)
+        if trails is not None:
+            self._trail_chair.points = polyline(trails.get("chair", []))
+            self._trail_leader.points = polyline(trails.get("leader", []))
+            self._trail_estimate.points = polyline(trails.get("estimate", []), z=0.03)
 
     def _update_radios(self, tick: Tick) -> None:
         for k, (reading, (ring, ray, box)) in enumerate(
@@ -244,4 +253,31 @@ class ScenePanel:
                 _show(ray, False)
 
 
-__all__ = ["ScenePanel", "reading_colour"]
+class ScenePanel(SceneView):
+    """The live scene: the newest tick, updated from the UI thread at 20-30 Hz."""
+
+    def __init__(
+        self,
+        server: viser.ViserServer,
+        state: LiveState,
+        mounts: tuple[RadioMount, RadioMount],
+        *,
+        fresh_s: float = 0.15,
+    ) -> None:
+        super().__init__(server, mounts, fresh_s=fresh_s)
+        self.state = state
+        self._frames = 0
+
+    def update(self) -> None:
+        tick = self.state.tick
+        if tick is None:
+            return
+        pose = self.state.chair_pose
+        estimate = self.leader_estimate(tick, pose)
+        if estimate is not None and tick.index % 5 == 0:
+            self.state.add_estimate(*estimate)
+        self._frames += 1
+        self.draw(tick, pose, estimate, self.state.trails() if self._frames % 5 == 0 else None)
+
+
+__all__ = ["ScenePanel", "SceneView", "Trails", "reading_colour"]

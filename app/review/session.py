@@ -1,0 +1,396 @@
+"""One session opened for review: its ticks, and everything the player derives from them once.
+
+:func:`open_review` reads the file (a truncated one too: every complete tick) and computes, with
+numpy over whole columns, what the replay and the plots need at any playhead, so that moving the
+playhead is an index into arrays, never a computation over the session:
+
+- the chair's pose per tick: ground truth when every tick has it (a simulated session), otherwise
+  dead-reckoned from the applied commands (all a chair without odometry knows; it drifts);
+- the leader per tick: the true position (ground truth) and the radios' estimate in the world frame
+  (the mean of the points each fresh radio's range and angle designate, as the live scene fuses them);
+- the plotted channels (ranges, angles, human / policy / applied commands, distance and angular
+  offset, the last two from :func:`app.evaluation.metrics.run_series`, so they are what the metrics
+  judge: ground truth in a simulated session, the radios otherwise);
+- bands (mode runs, interventions) and events with their times;
+- the closed-loop metrics, and the shadow metrics where a policy predicted in shadow mode.
+
+:meth:`ReviewSession.window` reduces any time window to one min/max pair per bucket (a plot's pixel
+column), so a 30-minute session plots as fast as a 10-second one.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from app.evaluation.metrics import (
+    DEFAULT_MOUNTS,
+    MAX_READING_AGE_S,
+    RunMetrics,
+    RunSeries,
+    run_metrics,
+    run_series,
+)
+from app.evaluation.shadow import ShadowMetrics, ShadowTracker
+from app.sim.geometry import RadioMount
+from recorder.arrays import SessionArrays
+from recorder.labels import SessionLabels, load_labels
+from recorder.metadata import radio_mounts
+from recorder.model import TICK_PERIOD_S, Command, Mode
+from recorder.reader import read_session
+
+F64 = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
+
+
+@dataclass(frozen=True)
+class SeriesSpec:
+    key: str
+    label: str
+    color: str
+
+
+@dataclass(frozen=True)
+class PanelSpec:
+    key: str
+    title: str
+    unit: str
+    series: tuple[SeriesSpec, ...]
+
+
+PANELS: tuple[PanelSpec, ...] = (
+    PanelSpec(
+        "range",
+        "Range",
+        "m",
+        (SeriesSpec("r1", "r1", "#1f77b4"), SeriesSpec("r2", "r2", "#2ca02c")),
+    ),
+    PanelSpec(
+        "aoa",
+        "Angle of arrival",
+        "°",
+        (SeriesSpec("a1", "a1", "#ff7f0e"), SeriesSpec("a2", "a2", "#d62728")),
+    ),
+    PanelSpec(
+        "v",
+        "Linear speed v",
+        "m/s",
+        (
+            SeriesSpec("v_human", "human", "#7f7f7f"),
+            SeriesSpec("v_policy", "policy", "#2ca02c"),
+            SeriesSpec("v_applied", "applied", "#1f3f9f"),
+        ),
+    ),
+    PanelSpec(
+        "omega",
+        "Yaw rate ω",
+        "rad/s",
+        (
+            SeriesSpec("w_human", "human", "#7f7f7f"),
+            SeriesSpec("w_policy", "policy", "#2ca02c"),
+            SeriesSpec("w_applied", "applied", "#1f3f9f"),
+        ),
+    ),
+    PanelSpec("distance", "Distance to the leader", "m", (SeriesSpec("distance", "distance", "#111111"),)),
+    PanelSpec("offset", "Angular offset", "°", (SeriesSpec("offset", "offset", "#9467bd"),)),
+)
+"""What the plots show, panel by panel (the plot frame draws whatever this lists)."""
+
+
+@dataclass(frozen=True)
+class Band:
+    t0: float
+    t1: float
+    kind: str
+
+
+@dataclass(frozen=True)
+class ReviewEvent:
+    row: int
+    t: float
+    kind: str
+    text: str
+
+
+def _runs(mask: BoolArray) -> list[tuple[int, int]]:
+    """``(first, last)`` rows of each run of True."""
+    if not mask.any():
+        return []
+    edges = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
+    starts = np.flatnonzero(edges == 1)
+    ends = np.flatnonzero(edges == -1) - 1
+    return list(zip(starts.tolist(), ends.tolist(), strict=True))
+
+
+def dead_reckon(applied: F64, t: F64) -> F64:
+    """``(N, 3)`` poses from integrating ``(v, omega)`` (unicycle), starting at the origin."""
+    n = len(t)
+    dt = np.diff(t, prepend=t[0] if n else 0.0)
+    dt = np.clip(dt, 0.0, 0.2)  # a gap is not motion at the last command
+    v = np.nan_to_num(applied[:, 0])
+    w = np.nan_to_num(applied[:, 1])
+    yaw = np.cumsum(w * dt)
+    x = np.cumsum(v * np.cos(yaw) * dt)
+    y = np.cumsum(v * np.sin(yaw) * dt)
+    return np.stack([x, y, yaw], axis=1)
+
+
+def leader_estimate_chair(arrays: SessionArrays, mounts: tuple[RadioMount, RadioMount]) -> F64:
+    """``(N, 2)`` the leader in the chair frame from fresh (range, angle) fixes; NaN without one."""
+    with np.errstate(invalid="ignore"):
+        fresh = arrays.range_valid & arrays.aoa_valid & (arrays.uwb_age <= MAX_READING_AGE_S)
+    xs, ys = [], []
+    for k, mount in enumerate(mounts):
+        angle = mount.yaw + arrays.aoas[:, k]
+        xs.append(np.where(fresh[:, k], mount.x + arrays.ranges[:, k] * np.cos(angle), np.nan))
+        ys.append(np.where(fresh[:, k], mount.y + arrays.ranges[:, k] * np.sin(angle), np.nan))
+    x, y = np.stack(xs), np.stack(ys)
+    count = np.isfinite(x).sum(axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean_x = np.where(count > 0, np.nansum(x, axis=0) / count, np.nan)
+        mean_y = np.where(count > 0, np.nansum(y, axis=0) / count, np.nan)
+    return np.stack([mean_x, mean_y], axis=1)
+
+
+def chair_to_world_array(pose: F64, local: F64) -> F64:
+    c, s = np.cos(pose[:, 2]), np.sin(pose[:, 2])
+    x = pose[:, 0] + c * local[:, 0] - s * local[:, 1]
+    y = pose[:, 1] + s * local[:, 0] + c * local[:, 1]
+    return np.stack([x, y], axis=1)
+
+
+def recorded_shadow_metrics(arrays: SessionArrays) -> ShadowMetrics | None:
+    """The shadow comparison of the predictions recorded in shadow mode (``None`` without any)."""
+    shadow = (arrays.mode == Mode.SHADOW) & arrays.controller_valid
+    if not shadow.any():
+        return None
+    tracker = ShadowTracker()
+    human, human_valid, age = arrays.human, arrays.human_valid, arrays.human_age
+    policy, index, stamp = arrays.controller, arrays.index, arrays.stamp_ns
+    previous = -2
+    for row in np.flatnonzero(shadow).tolist():
+        if row != previous + 1:
+            tracker.break_run()
+        previous = row
+        tracker.compare(
+            int(index[row]),
+            int(stamp[row]),
+            Command(float(human[row, 0]), float(human[row, 1])) if human_valid[row] else None,
+            float(age[row]),
+            Command(float(policy[row, 0]), float(policy[row, 1])),
+        )
+    return tracker.metrics()
+
+
+_EVENT_TEXT = {
+    "mode_change": "mode",
+    "estop": "e-stop",
+    "estop_reset": "e-stop reset",
+    "watchdog": "watchdog stop",
+    "watchdog_cleared": "watchdog cleared",
+    "stale_sensor": "stale UWB",
+    "sensor_recovered": "UWB back",
+    "takeover": "takeover",
+    "resume": "resume",
+    "leader_lost": "leader lost",
+    "leader_found": "leader found",
+}
+
+
+@dataclass(eq=False)
+class ReviewSession:
+    """A session as the player uses it. Build it with :func:`open_review`."""
+
+    path: str
+    arrays: SessionArrays
+    mounts: tuple[RadioMount, RadioMount]
+    chair_pose: F64
+    """``(N, 3)`` the chair's pose per tick (see ``pose_source``)."""
+    pose_source: str
+    """``ground_truth`` or ``dead_reckoning``."""
+    leader_true: F64
+    """``(N, 2)``, NaN without ground truth."""
+    leader_estimate: F64
+    """``(N, 2)`` world frame, NaN where no radio has a fresh range and angle."""
+    series: RunSeries
+    channels: dict[str, F64]
+    events: list[ReviewEvent]
+    labels: SessionLabels
+    open_s: float = 0.0
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def name(self) -> str:
+        return self.arrays.metadata.get("session_name") or Path(self.path).stem
+
+    @property
+    def duration_s(self) -> float:
+        return self.arrays.duration_s
+
+    def __len__(self) -> int:
+        return len(self.arrays)
+
+    def row_at(self, t: float) -> int:
+        """The tick at or just before ``t`` seconds (clamped to the session)."""
+        n = len(self.arrays)
+        if n == 0:
+            return 0
+        row = int(np.searchsorted(self.arrays.t, t, side="right")) - 1
+        return min(max(row, 0), n - 1)
+
+    def t_of(self, row: int) -> float:
+        return float(self.arrays.t[row]) if len(self.arrays) else 0.0
+
+    @cached_property
+    def metrics(self) -> RunMetrics:
+        return run_metrics(self.series)
+
+    @cached_property
+    def shadow(self) -> ShadowMetrics | None:
+        return recorded_shadow_metrics(self.arrays)
+
+    def mode_bands(self) -> list[Band]:
+        mode = self.arrays.mode
+        out = []
+        for value in np.unique(mode).tolist():
+            try:
+                name = Mode(value).name.lower()
+            except ValueError:
+                name = f"mode {value}"
+            out += [self._band(a, b, name) for a, b in _runs(mode == value)]
+        return sorted(out, key=lambda b: b.t0)
+
+    def intervention_bands(self) -> list[Band]:
+        return [self._band(a, b, "intervention") for a, b in _runs(self.arrays.intervention)]
+
+    def _band(self, first: int, last: int, kind: str) -> Band:
+        t = self.arrays.t
+        return Band(float(t[first]), float(t[last]) + TICK_PERIOD_S, kind)
+
+    def label_time(self, stamp_ns: int) -> float:
+        """Seconds since the first tick of a label's stamp."""
+        start = int(self.arrays.stamp_ns[0]) if len(self.arrays) else 0
+        return (stamp_ns - start) / 1e9
+
+    def stamp_at(self, t: float) -> int:
+        return int(self.arrays.stamp_ns[self.row_at(t)]) if len(self.arrays) else 0
+
+    def window(self, t0: float, t1: float, buckets: int) -> dict[str, Any]:
+        """Every channel over ``[t0, t1]`` as ``buckets`` min/max pairs (NaN: no value in the bucket)."""
+        t = self.arrays.t
+        buckets = max(1, min(int(buckets), 4000))
+        lo = int(np.searchsorted(t, t0, side="left"))
+        hi = int(np.searchsorted(t, t1, side="right"))
+        rows = hi - lo
+        if rows <= 0:
+            return {"t": [], "series": {key: {"min": [], "max": []} for key in self.channels}}
+        per = max(1, math.ceil(rows / buckets))
+        starts = np.arange(lo, hi, per)
+        centres = t[np.minimum(starts + per // 2, hi - 1)]
+        series = {}
+        for key, values in self.channels.items():
+            part = values[lo:hi]
+            series[key] = {
+                "min": _finite_list(np.fmin.reduceat(part, starts - lo)),
+                "max": _finite_list(np.fmax.reduceat(part, starts - lo)),
+            }
+        return {"t": np.round(centres, 4).tolist(), "series": series}
+
+
+def _finite_list(values: F64) -> list[float | None]:
+    rounded = np.round(values, 4)
+    return [v if math.isfinite(v) else None for v in rounded.tolist()]
+
+
+def _mounts(arrays: SessionArrays) -> tuple[RadioMount, RadioMount]:
+    recorded = radio_mounts(arrays.metadata) or DEFAULT_MOUNTS
+    first, second = (RadioMount(x, y, yaw) for x, y, yaw in (recorded + DEFAULT_MOUNTS)[:2])
+    return first, second
+
+
+def _channels(arrays: SessionArrays, series: RunSeries) -> dict[str, F64]:
+    ranges = np.where(arrays.range_valid, arrays.ranges, np.nan)
+    angles = np.degrees(np.where(arrays.aoa_valid & arrays.range_valid, arrays.aoas, np.nan))
+    human = np.where(arrays.human_valid[:, None], arrays.human, np.nan)
+    policy = np.where(arrays.controller_valid[:, None], arrays.controller, np.nan)
+    return {
+        "r1": ranges[:, 0],
+        "r2": ranges[:, 1],
+        "a1": angles[:, 0],
+        "a2": angles[:, 1],
+        "v_human": human[:, 0],
+        "v_policy": policy[:, 0],
+        "v_applied": arrays.applied[:, 0].copy(),
+        "w_human": human[:, 1],
+        "w_policy": policy[:, 1],
+        "w_applied": arrays.applied[:, 1].copy(),
+        "distance": series.distance_m,
+        "offset": series.angle_offset_deg,
+    }
+
+
+def _events(arrays: SessionArrays) -> list[ReviewEvent]:
+    start = int(arrays.stamp_ns[0]) if len(arrays) else 0
+    out = []
+    for event, row in zip(arrays.events, arrays.event_rows.tolist(), strict=True):
+        kind = event.kind.value
+        if kind in ("session_start", "session_end"):
+            continue
+        t = float(arrays.t[row]) if row >= 0 else (event.stamp_ns - start) / 1e9
+        heading = _EVENT_TEXT.get(kind, kind.replace("_", " "))
+        text = f"{heading}: {event.detail}" if event.detail else heading
+        out.append(ReviewEvent(max(row, 0), t, kind, text))
+    return out
+
+
+def open_review(path: str | os.PathLike[str]) -> ReviewSession:
+    """Read and prepare a session for review (raises ``recorder.errors.SessionError`` for a bad file)."""
+    import time
+
+    started = time.perf_counter()
+    name = os.fspath(path)
+    arrays = read_session(name)
+    mounts = _mounts(arrays)
+    series = run_series(arrays)
+    truth = arrays.truth_valid
+    if len(arrays) and truth.all():
+        pose, source = arrays.chair_pose.copy(), "ground_truth"
+    else:
+        pose, source = dead_reckon(arrays.applied, arrays.t), "dead_reckoning"
+    leader_true = np.where(truth[:, None], arrays.leader_pose[:, :2], np.nan)
+    estimate = chair_to_world_array(pose, leader_estimate_chair(arrays, mounts))
+    review = ReviewSession(
+        path=name,
+        arrays=arrays,
+        mounts=mounts,
+        chair_pose=pose,
+        pose_source=source,
+        leader_true=leader_true,
+        leader_estimate=estimate,
+        series=series,
+        channels=_channels(arrays, series),
+        events=_events(arrays),
+        labels=load_labels(name),
+    )
+    review.open_s = time.perf_counter() - started
+    return review
+
+
+__all__ = [
+    "PANELS",
+    "Band",
+    "PanelSpec",
+    "ReviewEvent",
+    "ReviewSession",
+    "SeriesSpec",
+    "dead_reckon",
+    "open_review",
+    "recorded_shadow_metrics",
+]

@@ -1,0 +1,177 @@
+"""The library panel: every session of the folder in a table, pick one and open it; recover a
+truncated file in place (the salvaged copy is written beside it, the original is never touched)."""
+
+from __future__ import annotations
+
+import logging
+import os
+import shutil
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import viser
+
+from app.recording import free_path
+from app.review.library import LibraryEntry, scan_library
+from recorder.labels import labels_path
+
+log = logging.getLogger(__name__)
+
+_NONE = "–"
+_SHORT = {"manual": "man", "shadow": "sha", "autonomous": "aut", "baseline": "base"}
+
+
+def duration_text(seconds: float) -> str:
+    minutes, rest = divmod(round(max(seconds, 0.0), 1), 60.0)
+    return f"{int(minutes)}:{rest:04.1f}"
+
+
+def modes_text(entry: LibraryEntry) -> str:
+    return " ".join(f"{_SHORT.get(m, m)} {100 * share:.0f}%" for m, share in entry.modes.items()) or "–"
+
+
+def _cell(text: str) -> str:
+    return text.replace("|", "\\|").replace("\n", " ")
+
+
+def library_markdown(entries: Sequence[LibraryEntry]) -> str:
+    """The library as a Markdown table: sessions first, then the files that cannot be opened."""
+    if not entries:
+        return "*No `.mcap` files here.*"
+    lines = [
+        "| # | session | start (UTC) | length | modes | takeovers · e-stops | labels |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for k, e in enumerate(entries, start=1):
+        if not e.ok:
+            lines.append(f"| {k} | ⚠ {_cell(Path(e.path).name)} | **{e.status}** | | | | |")
+            continue
+        start = (e.start or "")[:19].replace("T", " ")
+        takeovers = e.events.get("takeover", 0)
+        estops = e.events.get("estop", 0)
+        labels = ", ".join(f"{n} {kind}" for kind, n in e.labels.items()) or ""
+        lines.append(
+            f"| {k} | {_cell(e.name)} | {start} | {duration_text(e.duration_s)} | {modes_text(e)} "
+            f"| {takeovers} · {estops} | {labels} |"
+        )
+    return "\n".join(lines)
+
+
+def entry_details(entry: LibraryEntry) -> str:
+    if not entry.ok:
+        hint = " Recover writes the complete part to a new file beside it." if entry.recoverable else ""
+        return f"**{entry.status}**: {_cell(entry.reason)}.{hint}"
+    parts = [f"**{_cell(entry.name)}** · {entry.ticks:,} ticks · {entry.file_size / 1e6:.1f} MB"]
+    if entry.intervention_ticks:
+        parts.append(f"{entry.intervention_ticks:,} intervention ticks")
+    if entry.policy:
+        parts.append(f"policy `{_cell(entry.policy)}`")
+    if entry.source:
+        parts.append(f"from {_cell(entry.source)}")
+    text = " · ".join(parts)
+    if entry.notes:
+        text += f"\n\nNotes: {_cell(entry.notes)}"
+    return text
+
+
+class LibraryPanel:
+    """Lists ``sources``; ``on_open(path)`` opens a session (and raises nothing: it reports)."""
+
+    def __init__(
+        self, server: viser.ViserServer, sources: Sequence[Path], on_open: Callable[[str], str | None]
+    ) -> None:
+        self.sources = list(sources)
+        self.on_open = on_open
+        self.entries: list[LibraryEntry] = []
+        self._by_option: dict[str, LibraryEntry] = {}
+        gui = server.gui
+        with gui.add_folder("Library"):
+            self.table = gui.add_markdown("")
+            self.choice = gui.add_dropdown("Session", (_NONE,))
+            self.details = gui.add_markdown("")
+            self.open_button = gui.add_button("Open", icon=viser.Icon.PLAYER_PLAY)
+            self.recover_button = gui.add_button("Recover", icon=viser.Icon.TOOL, visible=False)
+            self.rescan_button = gui.add_button("Rescan folder", icon=viser.Icon.REFRESH)
+            self.message = gui.add_markdown("")
+        self.choice.on_update(lambda _: self._show_details())
+        self.open_button.on_click(lambda _: self._open())
+        self.recover_button.on_click(lambda _: self._recover())
+        self.rescan_button.on_click(lambda _: self.rescan())
+        self.rescan()
+
+    @staticmethod
+    def option(index: int, entry: LibraryEntry) -> str:
+        if not entry.ok:
+            return f"{index}. ⚠ {Path(entry.path).name} ({entry.status})"
+        start = (entry.start or "")[:16].replace("T", " ")
+        return f"{index}. {entry.name} · {start} · {duration_text(entry.duration_s)}"
+
+    def rescan(self, select: str | None = None) -> None:
+        self.entries = scan_library(self.sources)
+        self._by_option = {self.option(k, e): e for k, e in enumerate(self.entries, start=1)}
+        self.table.content = library_markdown(self.entries)
+        options = tuple(self._by_option) or (_NONE,)
+        previous = self.selected.path if self.selected is not None else None
+        self.choice.options = options
+        wanted = select or previous
+        match = next((o for o, e in self._by_option.items() if e.path == wanted), None)
+        self.choice.value = match or options[0]  # type: ignore[misc]
+        self._show_details()
+
+    @property
+    def selected(self) -> LibraryEntry | None:
+        return self._by_option.get(self.choice.value) if hasattr(self, "choice") else None
+
+    def select(self, path: str) -> None:
+        """Show ``path`` as the chosen session (it was opened some other way)."""
+        wanted = os.path.realpath(path)
+        match = next((o for o, e in self._by_option.items() if os.path.realpath(e.path) == wanted), None)
+        if match is not None and self.choice.value != match:
+            self.choice.value = match  # type: ignore[misc]
+
+    def entry_for(self, path: str) -> LibraryEntry | None:
+        return next((e for e in self.entries if e.path == path), None)
+
+    def _show_details(self) -> None:
+        entry = self.selected
+        self.details.content = entry_details(entry) if entry is not None else ""
+        self.open_button.disabled = entry is None or not entry.ok
+        self.recover_button.visible = entry is not None and entry.recoverable
+
+    def _open(self) -> None:
+        entry = self.selected
+        if entry is None or not entry.ok:
+            return
+        self.message.content = f"Opening {Path(entry.path).name}…"
+        problem = self.on_open(entry.path)
+        self.message.content = f"**Could not open:** {problem}" if problem else ""
+
+    def _recover(self) -> None:
+        from recorder.recover import recover
+
+        entry = self.selected
+        if entry is None or not entry.recoverable:
+            return
+        source = Path(entry.path)
+        target = free_path(source.parent, f"{source.stem}-recovered", ".mcap")
+        try:
+            report = recover(source, target)
+        except (OSError, ValueError) as exc:
+            self.message.content = f"**Recover failed:** {exc}"
+            return
+        if report.ticks == 0:
+            target.unlink(missing_ok=True)
+            self.message.content = (
+                "**Nothing to recover:** no complete chunk of ticks is in the file "
+                "(it was cut before the recorder wrote its first chunk)."
+            )
+            return
+        if labels_path(source).exists():  # labels are by stamp: they mean the same ticks in the copy
+            shutil.copyfile(labels_path(source), labels_path(target))
+        self.message.content = (
+            f"Recovered {report.ticks:,} ticks into `{target.name}` (the original is kept as it was)."
+        )
+        self.rescan(select=str(target))
+
+
+__all__ = ["LibraryPanel", "duration_text", "entry_details", "library_markdown"]

@@ -1,0 +1,134 @@
+"""The playhead: where the review is, whether it plays, how fast, and the thread that renders it.
+
+Seeks come from anywhere (the slider, a plot click on the gateway's thread, an event button, a
+label); they only record the wanted row. One render thread shows the latest wanted row at most
+``fps`` times a second, so a fast scrub costs one frame per interval whatever the input rate, and
+playback advances by the wall time that really passed (times the speed), so a slow frame makes the
+next one jump instead of the replay drifting behind.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable
+
+log = logging.getLogger(__name__)
+
+SPEEDS = (0.25, 0.5, 1.0, 2.0, 4.0, 8.0)
+
+
+class Player:
+    """Playhead state (thread-safe) and its render thread. ``render(row)`` runs on that thread."""
+
+    def __init__(self, render: Callable[[int], None], *, period_s: float, fps: float = 30.0) -> None:
+        self._render = render
+        self.period_s = period_s
+        self.fps = fps
+        self._lock = threading.Lock()
+        self._rows = 0
+        self._position = 0.0
+        """Fractional row: playback at 0.25x advances by less than a tick per frame."""
+        self._shown = -1
+        self.playing = False
+        self.speed = 1.0
+        self.frames = 0
+        self._wake = threading.Event()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def load(self, rows: int) -> None:
+        with self._lock:
+            self._rows = rows
+            self._position = 0.0
+            self._shown = -1
+            self.playing = False
+        self._wake.set()
+
+    @property
+    def row(self) -> int:
+        with self._lock:
+            return int(self._position)
+
+    @property
+    def rows(self) -> int:
+        return self._rows
+
+    def seek_row(self, row: int) -> None:
+        with self._lock:
+            if self._rows:
+                self._position = float(min(max(int(row), 0), self._rows - 1))
+        self._wake.set()
+
+    def step(self, ticks: int) -> None:
+        """Move by ``ticks`` (negative: back) and pause, as a frame-by-frame look wants."""
+        with self._lock:
+            self.playing = False
+        self.seek_row(self.row + ticks)
+
+    def play(self, playing: bool) -> None:
+        with self._lock:
+            if playing and self._rows and int(self._position) >= self._rows - 1:
+                self._position = 0.0  # play at the end starts again
+            self.playing = playing and self._rows > 0
+        self._wake.set()
+
+    def set_speed(self, speed: float) -> None:
+        if speed <= 0:
+            raise ValueError(f"speed must be > 0, got {speed}")
+        self.speed = speed
+
+    def refresh(self) -> None:
+        """Render the current row again (the scene's options or the session's labels changed)."""
+        with self._lock:
+            self._shown = -1
+        self._wake.set()
+
+    def start(self) -> None:
+        self._thread = threading.Thread(target=self._run, name="followme-review-player", daemon=True)
+        self._thread.start()
+
+    def close(self) -> None:
+        self._stop.set()
+        self._wake.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+
+    def _advance(self, elapsed_s: float) -> int | None:
+        """The row to show now, or ``None`` when nothing changed."""
+        with self._lock:
+            if self.playing and self._rows:
+                self._position += elapsed_s * self.speed / self.period_s
+                if self._position >= self._rows - 1:
+                    self._position = float(self._rows - 1)
+                    self.playing = False
+            row = int(self._position)
+            if row == self._shown or not self._rows:
+                return None
+            self._shown = row
+            return row
+
+    def _run(self) -> None:
+        interval = 1.0 / self.fps
+        last = time.monotonic()
+        was_playing = False
+        while not self._stop.is_set():
+            if not self.playing:
+                self._wake.wait(0.5)
+            self._wake.clear()
+            now = time.monotonic()
+            row = self._advance(now - last if was_playing else 0.0)
+            last, was_playing = now, self.playing
+            if row is not None:
+                try:
+                    self._render(row)
+                    self.frames += 1
+                except Exception:  # one bad frame must not end the review
+                    log.exception("review frame failed")
+            spare = interval - (time.monotonic() - now)
+            if spare > 0:
+                time.sleep(spare)
+
+
+__all__ = ["SPEEDS", "Player"]
