@@ -43,6 +43,7 @@ def browser() -> Iterator[Any]:
 @pytest.fixture
 def folder(tmp_path: Path) -> Path:
     for name, controller in (("walk", "expert"), ("baseline", "baseline")):
+        assert controller in ("expert", "baseline")
         run_simulation(
             SimulateConfig(
                 out=tmp_path / f"{name}.mcap", scenario="eight", controller=controller, duration_s=20

@@ -40,8 +40,9 @@ def test_a_simulated_session_replays_from_ground_truth(simulated: Path) -> None:
     assert expected is not None
     # The vectorised estimate (angle fixes) is the live scene's fusion when both radios have one.
     if tick.observation.radios[0].aoa_valid and tick.observation.radios[1].aoa_valid:
-        pose = a.chair_pose[row]
-        assert np.allclose(review.leader_estimate[row], chair_to_world(*pose, *expected), atol=1e-9)
+        x, y, yaw = (float(v) for v in a.chair_pose[row])
+        world = chair_to_world(x, y, yaw, expected[0], expected[1])
+        assert np.allclose(review.leader_estimate[row], world, atol=1e-9)
     assert review.row_at(-5.0) == 0 and review.row_at(1e9) == len(a) - 1
     assert review.row_at(review.t_of(321)) == 321 and review.row_at(review.t_of(321) + 0.005) == 321
     assert [b.kind for b in review.mode_bands()] == ["manual"]
@@ -75,7 +76,7 @@ def test_without_ground_truth_the_chair_is_dead_reckoned_and_shadow_is_compared(
     a = review.arrays
     assert not a.truth_valid.all() and review.pose_source == "dead_reckoning"
     assert np.allclose(review.chair_pose, dead_reckon(a.applied, a.t))
-    straight = dead_reckon(np.tile([1.0, 0.0], (51, 1)), np.arange(51) * 0.02)
+    straight = dead_reckon(np.tile([1.0, 0.0], (51, 1)), np.arange(51, dtype=np.float64) * 0.02)
     assert straight[-1] == pytest.approx([1.0, 0.0, 0.0])  # 1 m/s for 1 s: one metre ahead
     live = ShadowTracker()
     for tick in ticks:
