@@ -9,6 +9,7 @@ as CSV and compare two sessions.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import re
 from collections.abc import Iterator
@@ -42,13 +43,9 @@ def browser() -> Iterator[Any]:
 
 @pytest.fixture
 def folder(tmp_path: Path) -> Path:
-    for name, controller in (("walk", "expert"), ("baseline", "baseline")):
-        assert controller in ("expert", "baseline")
-        run_simulation(
-            SimulateConfig(
-                out=tmp_path / f"{name}.mcap", scenario="eight", controller=controller, duration_s=20
-            )
-        )
+    config = SimulateConfig(out=tmp_path / "walk.mcap", scenario="eight", controller="expert", duration_s=20)
+    run_simulation(config)
+    run_simulation(dataclasses.replace(config, out=tmp_path / "baseline.mcap", controller="baseline"))
     whole = (tmp_path / "walk.mcap").read_bytes()
     (tmp_path / "crashed.mcap").write_bytes(whole[: len(whole) * 4 // 5])  # what a crash leaves
     return tmp_path
