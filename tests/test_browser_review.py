@@ -203,7 +203,7 @@ def test_excluding_a_segment_in_the_browser_leaves_its_ticks_out_of_training(
     assert wait_until(
         lambda: plots.locator("body").evaluate("() => window.reviewPlots.labels.length") == 1, 5.0
     )
-    assert "1 exclude" in page.locator("table").first.inner_text()
+    page.locator("table").first.get_by_text("1 excluded").wait_for(timeout=5_000)  # the library says so
     page.close()
 
 

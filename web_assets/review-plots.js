@@ -25,12 +25,13 @@
   const AXIS_COLOR = "#c8c8ce";
   const LABEL_COLOR = "#666";
   const FONT = "10px system-ui, sans-serif";
-  const SEEK_THROTTLE_MS = 40;
+  const SEEK_THROTTLE_MS = 33;  // the player renders at most 30 frames a second
   const RECENTRE_MIN_MS = 200;  // at most 5 recentre requests a second
   const RESIZE_DEBOUNCE_MS = 200;
   const ECHO_GRACE_MS = 150;    // ignore server playheads this long after a local seek (stale echoes)
   const EVENT_HIT_PX = 6;
   const WINDOW_TOL = 1e-6;
+  const STALE_REBUILD_MS = 300;   // slid layers are redrawn in full by then even if no window came
   const STATS_KEEP = 1000;
   const HAIR_PASSES_HI = [[0, 0], [1, 0], [0, 1]];   // device px offsets, dpr >= 1.75
   const HAIR_PASSES_LO = [[0, 0]];
@@ -58,7 +59,7 @@
     drag: null,
     lastLocalSeekAt: -1e9,
     dirty: true,
-    tipTimer: 0,
+    tipTimer: 0, staleTimer: 0, layerShift: 0,   // css px the layers are blitted shifted by (after a recentre)
     stats: { playheadMs: [], layerMs: [], rebuildMs: [] },
   };
 
@@ -173,7 +174,23 @@
     if (S.zoom == null || S.drag || S.sessionId == null) return;
     const { t0, t1 } = S.view, span = t1 - t0, ph = S.playhead;
     if (ph >= t0 + 0.1 * span && ph <= t1 - 0.1 * span) return;
-    if (setView(computeView())) requestView(false);
+    const nv = computeView();
+    if (sameRange(nv, S.view)) return;
+    const wasDirty = S.dirty;
+    const dx = ((t0 - nv.t0) / span) * S.plotW;        // css px the content moves by
+    setView(nv);
+    // The new window's data follows in a few ms and rebuilds the layers; until then the old bitmaps
+    // are blitted shifted (as cheap as a plain frame) instead of being redrawn, unless a rebuild is due
+    // anyway or the span changed.
+    if (!wasDirty && Math.abs(nv.t1 - nv.t0 - span) <= WINDOW_TOL && Math.abs(S.layerShift + dx) < S.plotW) {
+      S.layerShift += dx;
+      S.dirty = false;
+      if (S.staleTimer) clearTimeout(S.staleTimer);
+      S.staleTimer = setTimeout(() => { S.staleTimer = 0; S.dirty = true; render(); }, STALE_REBUILD_MS);
+    } else {
+      S.dirty = true;
+    }
+    requestView(false);
   }
 
   // ---- panels -----------------------------------------------------------------------------------
@@ -468,6 +485,8 @@
 
   function drawLayers() {
     const t0 = now();
+    if (S.staleTimer) { clearTimeout(S.staleTimer); S.staleTimer = 0; }
+    S.layerShift = 0;
     for (const p of S.panels) drawLayer(p);
     S.dirty = false;
     pushStat(S.stats.layerMs, now() - t0);
@@ -484,10 +503,25 @@
     const inside = x >= MARGIN_L - 1 && x <= MARGIN_L + S.plotW + 1;
     const xd = Math.round(x * dpr);
     const lw = Math.max(1, Math.round(2 * dpr));
+    const shift = Math.round(S.layerShift * dpr);
+    const px0 = Math.round(MARGIN_L * dpr), px1 = Math.round((MARGIN_L + S.plotW) * dpr);
     for (const p of S.panels) {
       const c = p.ctx;
       c.setTransform(1, 0, 0, 1, 0, 0);
-      c.drawImage(p.off, 0, 0);
+      if (!shift) c.drawImage(p.off, 0, 0);
+      else {                          // margins as they are, the plot area slid, the uncovered strip blank
+        const w = p.off.width, h = p.off.height;
+        c.drawImage(p.off, 0, 0, px0, h, 0, 0, px0, h);
+        if (w > px1) c.drawImage(p.off, px1, 0, w - px1, h, px1, 0, w - px1, h);
+        c.save();
+        c.beginPath();
+        c.rect(px0, 0, px1 - px0, h);
+        c.clip();
+        c.fillStyle = "#fff";
+        if (shift < 0) c.fillRect(px1 + shift, 0, -shift, h); else c.fillRect(px0, 0, shift, h);
+        c.drawImage(p.off, px0, 0, px1 - px0, h, px0 + shift, 0, px1 - px0, h);
+        c.restore();
+      }
       if (inside) {
         c.fillStyle = PLAYHEAD_COLOR;
         c.fillRect(xd - (lw >> 1), 0, lw, Math.round((p.last ? p.cssH - AXIS_H : p.cssH) * dpr));
@@ -584,10 +618,11 @@
 
   function nearestEvent(clientX) {
     let best = null, bestD = EVENT_HIT_PX + 1e-9;
+    const left = S.events.length ? canvasLeft() : 0;
     for (const e of S.events) {
       const et = num(e.t);
       if (et == null || et < S.view.t0 || et > S.view.t1) continue;
-      const dist = Math.abs(timeToClientX(et) - clientX);
+      const dist = Math.abs(left + timeToX(et) - clientX);
       if (dist <= bestD) { best = e; bestD = dist; }
     }
     return best;
@@ -769,7 +804,10 @@
     S.retryTimer = 0;
     let ws;
     try {
-      ws = new WebSocket((location.protocol === "https:" ? "wss://" : "ws://") + location.host + "/review/ws");
+      // A token in this page's address goes on to the socket: a frame on another site gets no cookie.
+      const token = new URLSearchParams(location.search).get("token");
+      const query = token ? "?token=" + encodeURIComponent(token) : "";
+      ws = new WebSocket((location.protocol === "https:" ? "wss://" : "ws://") + location.host + "/review/ws" + query);
     } catch (_) { scheduleReconnect(); return; }
     S.ws = ws;
     ws.onopen = () => { if (S.ws === ws) { S.retry = 0; setConnected(true); } };

@@ -46,6 +46,12 @@ log = logging.getLogger(__name__)
 TOKEN_COOKIE = "followme_token"
 TELEOP_SOCKET = "/teleop/ws"
 TELEOP_FRAME_PATH = "/teleop-frame"
+PLOTS_FRAME_PATH = "/review-plots-frame"
+_FRAMES = {
+    TELEOP_FRAME_PATH: ("/teleop.html", "?embed=1&name=ui%20panel"),
+    PLOTS_FRAME_PATH: ("/review-plots.html", "?embed=1"),
+}
+"""Frame address → (page, query) it hops to (see :meth:`Gateway._frame_hop`)."""
 STATE_PERIOD_S = 0.05
 """How often a teleop page is told what the chair applied (20 Hz)."""
 _ASSETS = {
@@ -58,9 +64,11 @@ _ASSETS = {
     "/review-plots.js": ("review-plots.js", "application/javascript"),
     "/review-plots.css": ("review-plots.css", "text/css; charset=utf-8"),
 }
-_PUBLIC = frozenset({"/teleop.js", "/teleop.css", "/teleop-worker.js"})
-"""Code and style only (no state, no control): served without the token, because the teleop frame on
-the other loopback name gets no cookie for its subresources (they would be third-party)."""
+_PUBLIC = frozenset(
+    {"/teleop.js", "/teleop.css", "/teleop-worker.js", "/review-plots.js", "/review-plots.css"}
+)
+"""Code and style only (no state, no control): served without the token, because a frame on the other
+loopback name gets no cookie for its subresources (they would be third-party)."""
 _MAX_MESSAGE = 50 * 1024 * 1024
 
 
@@ -192,8 +200,8 @@ class Gateway:
             if origin is not None and urlsplit(origin).netloc != request.headers.get("Host", ""):
                 return _forbidden("WebSocket from another site refused.")
             return None
-        if path == TELEOP_FRAME_PATH:
-            response = self._teleop_frame()
+        if path in _FRAMES:
+            response = self._frame_hop(*_FRAMES[path])
         elif path in _ASSETS:
             response = self._asset(path)
         else:
@@ -212,24 +220,25 @@ class Gateway:
         )
         return Response(200, "OK", headers, body)
 
-    def _teleop_frame(self) -> Response:
-        """The viser panel's frame: a hop to the teleop page on the other loopback name, when there is one.
+    def _frame_hop(self, target: str, query: str) -> Response:
+        """A viser panel's frame: a hop to ``target`` on the other loopback name, when there is one.
 
         A frame of the same site shares the page's main thread, and in a software-rendered browser
-        each frame of the 3D scene holds that thread for 50-200 ms, so keys would wait that long. A
-        frame of another site (``localhost`` for a page at ``127.0.0.1`` and back) gets a process of
-        its own. Cookies do not cross sites, so the hop carries the token in the address; it falls
-        back to the same site when the other name does not answer (or there is none, on a LAN).
+        each frame of the 3D scene holds that thread for 50-400 ms, so keys (teleop) and drags on a
+        plot (review) would wait that long. A frame of another site (``localhost`` for a page at
+        ``127.0.0.1`` and back) gets a process of its own. Cookies do not cross sites, so the hop
+        carries the token in the address; it falls back to the same site when the other name does
+        not answer (or there is none, on a LAN).
         """
         token = json.dumps(self.token or "")
-        body = f"""<!doctype html><meta charset=utf-8><title>teleop</title><script>
+        body = f"""<!doctype html><meta charset=utf-8><title>frame</title><script>
 (function () {{
   const token = {token};
   const other = {{"127.0.0.1": "localhost", "localhost": "127.0.0.1"}}[location.hostname];
-  const query = "?embed=1&name=ui%20panel" + (token ? "&token=" + encodeURIComponent(token) : "");
-  const here = location.protocol + "//" + location.host + "/teleop.html" + query;
+  const query = {json.dumps(query)} + (token ? "&token=" + encodeURIComponent(token) : "");
+  const here = location.protocol + "//" + location.host + {json.dumps(target)} + query;
   if (!other) {{ location.replace(here); return; }}
-  const there = location.protocol + "//" + other + ":" + location.port + "/teleop.html" + query;
+  const there = location.protocol + "//" + other + ":" + location.port + {json.dumps(target)} + query;
   const timer = setTimeout(() => location.replace(here), 1500);
   fetch(there, {{ mode: "no-cors", cache: "no-store" }})
     .then(() => {{ clearTimeout(timer); location.replace(there); }})
@@ -394,4 +403,12 @@ class Gateway:
                 await asyncio.sleep(STATE_PERIOD_S)
 
 
-__all__ = ["TELEOP_FRAME_PATH", "TELEOP_SOCKET", "TOKEN_COOKIE", "Gateway", "SocketHandler", "assets_folder"]
+__all__ = [
+    "PLOTS_FRAME_PATH",
+    "TELEOP_FRAME_PATH",
+    "TELEOP_SOCKET",
+    "TOKEN_COOKIE",
+    "Gateway",
+    "SocketHandler",
+    "assets_folder",
+]

@@ -34,26 +34,34 @@ def _cell(text: str) -> str:
     return text.replace("|", "\\|").replace("\n", " ")
 
 
+def _count(n: int, word: str) -> str:
+    return f"{n} {word}{'' if n == 1 else 's'}"
+
+
+def notable(entry: LibraryEntry) -> str:
+    """Takeovers, e-stops and review labels, only those there are (a clean session says nothing)."""
+    parts = []
+    if takeovers := entry.events.get("takeover", 0):
+        parts.append(_count(takeovers, "takeover"))
+    if estops := entry.events.get("estop", 0):
+        parts.append(_count(estops, "e-stop"))
+    for kind, n in entry.labels.items():
+        parts.append(f"{n} {kind}" if kind != "exclude" else f"{n} excluded")
+    return ", ".join(parts)
+
+
 def library_markdown(entries: Sequence[LibraryEntry]) -> str:
     """The library as a Markdown table: sessions first, then the files that cannot be opened."""
     if not entries:
         return "*No `.mcap` files here.*"
-    lines = [
-        "| # | session | start (UTC) | length | modes | takeovers · e-stops | labels |",
-        "|---|---|---|---|---|---|---|",
-    ]
+    lines = ["| # | session | start (UTC) | length | modes | notable |", "|---|---|---|---|---|---|"]
     for k, e in enumerate(entries, start=1):
         if not e.ok:
-            lines.append(f"| {k} | ⚠ {_cell(Path(e.path).name)} | **{e.status}** | | | | |")
+            lines.append(f"| {k} | ⚠ {_cell(Path(e.path).name)} | **{e.status}** | | | |")
             continue
-        start = (e.start or "")[:19].replace("T", " ")
-        takeovers = e.events.get("takeover", 0)
-        estops = e.events.get("estop", 0)
-        labels = ", ".join(f"{n} {kind}" for kind, n in e.labels.items()) or ""
-        lines.append(
-            f"| {k} | {_cell(e.name)} | {start} | {duration_text(e.duration_s)} | {modes_text(e)} "
-            f"| {takeovers} · {estops} | {labels} |"
-        )
+        start = (e.start or "")[5:16].replace("T", " ")  # MM-DD hh:mm; the year is in the details
+        length = duration_text(e.duration_s)
+        lines.append(f"| {k} | {_cell(e.name)} | {start} | {length} | {modes_text(e)} | {notable(e)} |")
     return "\n".join(lines)
 
 
@@ -61,7 +69,10 @@ def entry_details(entry: LibraryEntry) -> str:
     if not entry.ok:
         hint = " Recover writes the complete part to a new file beside it." if entry.recoverable else ""
         return f"**{entry.status}**: {_cell(entry.reason)}.{hint}"
-    parts = [f"**{_cell(entry.name)}** · {entry.ticks:,} ticks · {entry.file_size / 1e6:.1f} MB"]
+    start = (entry.start or "")[:19].replace("T", " ")
+    parts = [
+        f"**{_cell(entry.name)}** · {start} UTC · {entry.ticks:,} ticks · {entry.file_size / 1e6:.1f} MB"
+    ]
     if entry.intervention_ticks:
         parts.append(f"{entry.intervention_ticks:,} intervention ticks")
     if entry.policy:

@@ -71,9 +71,15 @@ class PlotsChannel:
     """Every connected plot frame. The handler runs on the gateway's event loop; ``broadcast`` may be
     called from any thread."""
 
-    def __init__(self, current: Callable[[], ReviewSession | None], seek: Callable[[float], None]) -> None:
+    def __init__(
+        self,
+        current: Callable[[], ReviewSession | None],
+        seek: Callable[[float], None],
+        playhead: Callable[[], dict[str, Any] | None],
+    ) -> None:
         self._current = current
         self._seek = seek
+        self._playhead = playhead
         self._clients: set[ServerConnection] = set()
         self._busy: set[ServerConnection] = set()
         self._loop: asyncio.AbstractEventLoop | None = None
@@ -84,6 +90,8 @@ class PlotsChannel:
         self._clients.add(connection)
         try:
             await connection.send(json.dumps(session_message(self._current())))
+            if (playhead := self._playhead()) is not None:  # a frame that joins late starts in place
+                await connection.send(json.dumps(playhead))
             async for message in connection:
                 reply = self._on_message(message)
                 if reply is not None:

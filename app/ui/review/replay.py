@@ -4,7 +4,7 @@ Everything per tick is precomputed by :func:`app.review.session.open_review`, so
 array lookups: the recorded tick (its radios' circles and rays exactly as they were seen, the
 policy's intended path), the chair's pose, the leader's true and estimated positions, and trails of
 the last :data:`TRAIL_S` seconds up to the playhead. The whole paths of the chair and the leader are
-drawn faintly once per session, so a jump lands somewhere the eye already knows.
+drawn as faint dots once per session, so a jump lands somewhere the eye already knows.
 """
 
 from __future__ import annotations
@@ -14,14 +14,14 @@ import viser
 
 from app.review.session import ReviewSession
 from app.sim.geometry import RadioMount
-from app.ui.scene import SceneView, Trails, polyline
+from app.ui.scene import SceneView, Trails
 from recorder.model import TICK_PERIOD_S, Pose2D
 
 TRAIL_S = 30.0
 TRAIL_STEP = 5
 """Trail points are every 5th tick (10 per second), as in the live scene."""
-PATH_POINTS = 6000
-"""The faint whole-session paths are thinned to about this many points."""
+PATH_POINTS = 3000
+"""The faint whole-session paths are thinned to about this many dots."""
 
 
 def _points(xy: np.ndarray) -> list[tuple[float, float]]:
@@ -29,23 +29,32 @@ def _points(xy: np.ndarray) -> list[tuple[float, float]]:
     return [(float(x), float(y)) for x, y in finite]
 
 
+def _dots(points: list[tuple[float, float]], z: float = 0.01) -> np.ndarray:
+    if not points:
+        return np.zeros((1, 3), dtype=np.float32)
+    xy = np.asarray(points, dtype=np.float32)
+    return np.concatenate([xy, np.full((len(xy), 1), z, dtype=np.float32)], axis=1)
+
+
 class ReplayScene(SceneView):
     def __init__(self, server: viser.ViserServer, mounts: tuple[RadioMount, RadioMount]) -> None:
         super().__init__(server, mounts)
         scene = server.scene
-        self._path_chair = scene.add_line_segments(
+        # Dots, not lines: a software-rendered browser draws thousands of points in a fraction of the
+        # time it needs for as many screen-space line segments, and the paths are only a backdrop.
+        self._path_chair = scene.add_point_cloud(
             "/world/path_chair",
-            points=polyline([]),
-            colors=(170, 180, 210),
-            thickness=1.0,
-            thickness_units="screen",
+            points=_dots([]),
+            colors=(150, 165, 205),
+            point_size=0.03,
+            point_shape="circle",
         )
-        self._path_leader = scene.add_line_segments(
+        self._path_leader = scene.add_point_cloud(
             "/world/path_leader",
-            points=polyline([]),
-            colors=(170, 170, 170),
-            thickness=1.0,
-            thickness_units="screen",
+            points=_dots([]),
+            colors=(150, 150, 150),
+            point_size=0.03,
+            point_shape="circle",
         )
         self.review: ReviewSession | None = None
 
@@ -53,8 +62,8 @@ class ReplayScene(SceneView):
         self.review = review
         self.mounts = review.mounts
         step = max(1, len(review) // PATH_POINTS)
-        self._path_chair.points = polyline(_points(review.chair_pose[::step, :2]), z=0.01)
-        self._path_leader.points = polyline(_points(review.leader_true[::step]), z=0.01)
+        self._path_chair.points = _dots(_points(review.chair_pose[::step, :2]))
+        self._path_leader.points = _dots(_points(review.leader_true[::step]))
 
     def trails(self, row: int) -> Trails:
         review = self.review

@@ -16,6 +16,7 @@ import logging
 import threading
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from app.evaluation.metrics import DEFAULT_MOUNTS
 from app.review.session import ReviewSession, open_review
@@ -37,7 +38,7 @@ from recorder.model import TICK_PERIOD_S
 log = logging.getLogger(__name__)
 
 PLOTS_FRAME = (
-    '<iframe src="/review-plots.html" title="plots" '
+    '<iframe src="/review-plots-frame" title="plots" '
     'style="width:100%;height:800px;border:0;border-radius:6px"></iframe>'
 )
 PLOTS_WIDTH_PX = 560
@@ -71,13 +72,11 @@ class ReviewUI:
         server.gui.main_panel.dock_left()
         self.plots_panel.dock_right()
         self.plots_panel.set_width(PLOTS_WIDTH_PX)
-        mounts: tuple[RadioMount, RadioMount] = (
-            RadioMount(*DEFAULT_MOUNTS[0]),
-            RadioMount(*DEFAULT_MOUNTS[1]),
-        )
-        self.scene = ReplayScene(server, mounts)
+        first, second = (RadioMount(*mount) for mount in DEFAULT_MOUNTS[:2])
+        with self.controls.folder:  # its "Follow chair" box belongs with the player
+            self.scene = ReplayScene(server, (first, second))
         self.scene.follow.on_update(lambda _: self.player.refresh())
-        self.plots = PlotsChannel(lambda: self.review, self.seek_time)
+        self.plots = PlotsChannel(lambda: self.review, self.seek_time, self.playhead_message)
         self.gateway = Gateway(
             hub=None,
             viser_port=server.get_port(),
@@ -136,6 +135,12 @@ class ReviewUI:
     def playhead_s(self) -> float:
         review = self.review
         return review.t_of(self.player.row) if review is not None else 0.0
+
+    def playhead_message(self) -> dict[str, Any] | None:
+        review = self.review
+        if review is None:
+            return None
+        return {"type": "playhead", "t": review.t_of(self.player.row), "playing": self.player.playing}
 
     def _labels_changed(self, review: ReviewSession) -> None:
         self.plots.broadcast({"type": "labels", "labels": label_bands(review)})
