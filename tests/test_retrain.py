@@ -115,3 +115,24 @@ def test_a_retrained_policy_is_a_shadow_candidate_until_promoted(demo: Path, tmp
     assert [e["path"] for e in runtime.registry.entries()] == [status.checkpoint]
     with pytest.raises(ValueError, match="at least one session"):
         runtime.start_retrain(RetrainRequest(sessions=()))
+
+
+def test_a_retrain_leaves_out_what_review_labels_exclude_and_says_so(demo: Path, tmp_path: Path) -> None:
+    from app.ui.retrain import session_label
+    from recorder.labels import Segment, SessionLabels, save_labels
+    from recorder.reader import read_session
+
+    session = tmp_path / "labelled.mcap"
+    session.write_bytes(demo.read_bytes())
+    assert session_label(session) == "labelled.mcap"
+    stamps = read_session(session).stamp_ns
+    save_labels(
+        session, SessionLabels(session.name).add(Segment("exclude", int(stamps[100]), int(stamps[599])))
+    )
+    assert session_label(session) == "labelled.mcap · 1 excluded segment"
+    registry = PolicyRegistry(tmp_path / "policies")
+    request = RetrainRequest(sessions=(str(session),), model="mlp", epochs=3)
+    status = RetrainJob(request, registry.new_path("labelled")).wait(120)
+    assert status.state == "done", status.message
+    assert 400 <= status.excluded_ticks <= 500  # the segment's human-driven ticks
+    assert registry.add(request, status)["excluded_ticks"] == status.excluded_ticks
