@@ -59,6 +59,8 @@ class ReviewUI:
         server.gui.configure_theme(control_width="large", show_share_button=False, dark_mode=False)
         self.review: ReviewSession | None = None
         self._open_lock = threading.Lock()
+        self._lock = threading.RLock()
+        """Held while the open session is swapped and while a frame is drawn: a frame never mixes two."""
         self.player = Player(self._render, period_s=TICK_PERIOD_S, fps=fps)
         self.library = LibraryPanel(server, sources, self.open)
         self.controls = PlayerControls(server, self.player)
@@ -112,17 +114,17 @@ class ReviewUI:
                 return f"{path}: {exc.strerror or exc}"
             if not len(review):
                 return f"{path}: the session has no ticks"
-            self.player.play(False)
-            self.review = review
-            with self.viser.atomic():
-                self.scene.load(review)
-                self.controls.load(review)
-                self.events.load(review)
-                self.metrics.load(review)
-                self.labels.load(review)
-                self.exchange.load(review)
-                self.library.select(path)
-            self.player.load(len(review))
+            with self._lock:
+                self.review = review
+                self.player.load(len(review))
+                with self.viser.atomic():
+                    self.scene.load(review)
+                    self.controls.load(review)
+                    self.events.load(review)
+                    self.metrics.load(review)
+                    self.labels.load(review)
+                    self.exchange.load(review)
+                    self.library.select(path)
             self.plots.broadcast(session_message(review))
         log.info("opened %s (%d ticks) in %.2f s", path, len(review), review.open_s)
         return None
@@ -133,26 +135,29 @@ class ReviewUI:
             self.player.seek_row(review.row_at(t))
 
     def playhead_s(self) -> float:
-        review = self.review
-        return review.t_of(self.player.row) if review is not None else 0.0
+        with self._lock:
+            review = self.review
+            return review.t_of(self.player.row) if review is not None else 0.0
 
     def playhead_message(self) -> dict[str, Any] | None:
-        review = self.review
-        if review is None:
-            return None
-        return {"type": "playhead", "t": review.t_of(self.player.row), "playing": self.player.playing}
+        with self._lock:
+            review = self.review
+            if review is None:
+                return None
+            return {"type": "playhead", "t": review.t_of(self.player.row), "playing": self.player.playing}
 
     def _labels_changed(self, review: ReviewSession) -> None:
         self.plots.broadcast({"type": "labels", "labels": label_bands(review)})
         self.library.rescan(select=review.path)
 
     def _render(self, row: int) -> None:
-        review = self.review
-        if review is None or row >= len(review):
-            return
-        with self.viser.atomic():
-            self.scene.show(row)
-            self.controls.show(row)
+        with self._lock:
+            review = self.review
+            if review is None or row >= len(review):
+                return
+            with self.viser.atomic():
+                self.scene.show(row)
+                self.controls.show(row)
         self.plots.broadcast(
             {"type": "playhead", "t": review.t_of(row), "playing": self.player.playing}, droppable=True
         )
