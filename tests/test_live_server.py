@@ -216,6 +216,10 @@ def test_without_the_token_page_and_sockets_are_refused(tmp_path: Path) -> None:
         cookie = {"Cookie": f"{TOKEN_COOKIE}=s3cret-token"}
         assert _get(base + "/teleop.html", cookie)[0] == 200
         assert _get(base + "/teleop.js")[0] == 200  # code only: the frame on the other site needs it
+        for public in ("/teleop.js", "/teleop.css", "/teleop-worker.js"):  # a socket there is not public
+            with pytest.raises(InvalidStatus):
+                connect(f"ws://127.0.0.1:{ui.gateway.port}{public}", subprotocols=["viser-v1.1.1"])
+        assert _get(base + "/review-plots.html", cookie)[0] != 200  # the review's pages are not the live UI's
         with connect(ws_url(ui) + "?token=s3cret-token") as ws:  # how that frame's socket authenticates
             assert _welcome(ws)["id"] >= 1
         with connect(ws_url(ui), additional_headers=cookie) as ws:

@@ -1,4 +1,4 @@
-"""The one address a browser opens: access control, the teleop page and socket, and the viser UI.
+"""The one address a browser opens: access control, our pages and sockets, and the viser UI.
 
 viser serves its page and socket on one port and has no hook to refuse a client, so the viser server
 listens on an internal port on 127.0.0.1 and :class:`Gateway` stands in front of it on the public
@@ -7,15 +7,15 @@ address. Every request passes the same checks before anything is served:
 - **Token.** When one is set (always, off the loopback interface), a request must carry it, as
   ``?token=`` on the first page (the URL followme prints) or as the ``followme_token`` cookie that the
   gateway then sets (``HttpOnly``, ``SameSite=Strict``), which the page's own requests and sockets
-  carry. Without it: 403, for the page, the assets and both sockets alike.
+  carry. Without it: 403, for every page, asset and socket alike.
 - **Origin.** A browser's WebSocket must come from a page of this same host and port (the ``Origin``
   header's host equals ``Host``), so another site open in the same browser cannot drive the chair.
 
-The teleop page's script, worker and style are the only things served without the token (code, no
-state). Then it routes: ``/teleop.html``, the review plots page and their files from ``web_assets/``;
-the socket at ``/teleop/ws`` to the :class:`~app.teleop.TeleopHub` (JSON messages, see
-``docs/ui.md``) when there is one (a live chair, not ``followme review``); any socket path given in
-``sockets`` to its handler; everything else is relayed to viser, page and socket, unchanged.
+What a gateway serves besides viser is its :class:`Site`: the pages of ``web_assets/`` (a few
+scripts and styles among them are served without the token, as plain GETs only: code, no state), the
+frame hops (:meth:`Gateway._frame_hop`) and the socket handlers by path. The live UI's site is the
+teleop page and socket (:mod:`app.ui.teleop_socket`); the review's is the plot frame and its socket
+(:mod:`app.ui.review.plots_channel`). Everything else is relayed to viser, page and socket, unchanged.
 """
 
 from __future__ import annotations
@@ -28,6 +28,7 @@ import json
 import logging
 import threading
 from collections.abc import Awaitable, Callable, Mapping
+from dataclasses import dataclass, field
 from http.cookies import CookieError, SimpleCookie
 from pathlib import Path
 from typing import Any
@@ -39,36 +40,12 @@ from websockets.asyncio.server import ServerConnection, serve
 from websockets.datastructures import Headers
 from websockets.http11 import Request, Response
 
-from app.teleop import TeleopHub
-
 log = logging.getLogger(__name__)
 
 TOKEN_COOKIE = "followme_token"
-TELEOP_SOCKET = "/teleop/ws"
-TELEOP_FRAME_PATH = "/teleop-frame"
-PLOTS_FRAME_PATH = "/review-plots-frame"
-_FRAMES = {
-    TELEOP_FRAME_PATH: ("/teleop.html", "?embed=1&name=ui%20panel"),
-    PLOTS_FRAME_PATH: ("/review-plots.html", "?embed=1"),
-}
-"""Frame address → (page, query) it hops to (see :meth:`Gateway._frame_hop`)."""
-STATE_PERIOD_S = 0.05
-"""How often a teleop page is told what the chair applied (20 Hz)."""
-_ASSETS = {
-    "/teleop.html": ("teleop.html", "text/html; charset=utf-8"),
-    "/teleop": ("teleop.html", "text/html; charset=utf-8"),
-    "/teleop.js": ("teleop.js", "application/javascript"),
-    "/teleop-worker.js": ("teleop-worker.js", "application/javascript"),
-    "/teleop.css": ("teleop.css", "text/css; charset=utf-8"),
-    "/review-plots.html": ("review-plots.html", "text/html; charset=utf-8"),
-    "/review-plots.js": ("review-plots.js", "application/javascript"),
-    "/review-plots.css": ("review-plots.css", "text/css; charset=utf-8"),
-}
-_PUBLIC = frozenset(
-    {"/teleop.js", "/teleop.css", "/teleop-worker.js", "/review-plots.js", "/review-plots.css"}
-)
-"""Code and style only (no state, no control): served without the token, because a frame on the other
-loopback name gets no cookie for its subresources (they would be third-party)."""
+HTML = "text/html; charset=utf-8"
+JAVASCRIPT = "application/javascript"
+CSS = "text/css; charset=utf-8"
 _MAX_MESSAGE = 50 * 1024 * 1024
 
 
@@ -92,25 +69,35 @@ SocketHandler = Callable[[ServerConnection], Awaitable[None]]
 """Serves one accepted WebSocket (already past the token and Origin checks) until it closes."""
 
 
+@dataclass(frozen=True)
+class Site:
+    """What a gateway serves besides viser."""
+
+    pages: Mapping[str, tuple[str, str]] = field(default_factory=dict)
+    """Path → (file in ``web_assets/``, content type)."""
+    public: frozenset[str] = frozenset()
+    """Paths of ``pages`` served without the token (code and style only, never state), because a frame
+    on the other loopback name gets no cookie for its subresources (they would be third-party)."""
+    frames: Mapping[str, tuple[str, str]] = field(default_factory=dict)
+    """Frame address → (page, query) it hops to (see :meth:`Gateway._frame_hop`)."""
+    sockets: Mapping[str, SocketHandler] = field(default_factory=dict)
+
+
 class Gateway:
     """The public HTTP + WebSocket server, on its own thread with its own asyncio loop."""
 
     def __init__(
         self,
         *,
-        hub: TeleopHub | None,
+        site: Site,
         viser_port: int,
-        state: Callable[[], dict[str, Any]] | None = None,
         host: str = "127.0.0.1",
         port: int = 8080,
         token: str | None = None,
         assets: Path | None = None,
-        sockets: Mapping[str, SocketHandler] | None = None,
     ) -> None:
-        self.hub = hub
-        self._sockets = dict(sockets or {})
+        self.site = site
         self.viser_port = viser_port
-        self._state = state
         self.host = host
         self.requested_port = port
         self.port = port
@@ -135,8 +122,10 @@ class Gateway:
             raise self._error
 
     def stop(self) -> None:
-        if self._loop is not None and self._stop is not None:
-            self._loop.call_soon_threadsafe(self._stop.set)
+        loop = self._loop
+        if loop is not None and self._stop is not None and not loop.is_closed():  # closed: never served
+            with contextlib.suppress(RuntimeError):  # it closed between the check and the call
+                loop.call_soon_threadsafe(self._stop.set)
         if self._thread is not None:
             self._thread.join(timeout=5.0)
 
@@ -193,16 +182,17 @@ class Gateway:
     async def _process_request(self, connection: ServerConnection, request: Request) -> Response | None:
         path = urlsplit(request.path).path
         allowed, set_cookie = self._authorized(request)
-        if not allowed and path not in _PUBLIC:
+        upgrade = request.headers.get("Upgrade", "").lower() == "websocket"
+        if not allowed and (upgrade or path not in self.site.public):  # no socket is ever public
             return _forbidden("This followme UI needs its access token: open the address followme printed.")
-        if request.headers.get("Upgrade", "").lower() == "websocket":
+        if upgrade:
             origin = request.headers.get("Origin")
             if origin is not None and urlsplit(origin).netloc != request.headers.get("Host", ""):
                 return _forbidden("WebSocket from another site refused.")
             return None
-        if path in _FRAMES:
-            response = self._frame_hop(*_FRAMES[path])
-        elif path in _ASSETS:
+        if path in self.site.frames:
+            response = self._frame_hop(*self.site.frames[path])
+        elif path in self.site.pages:
             response = self._asset(path)
         else:
             response = await self._relay_http(request)
@@ -211,7 +201,7 @@ class Gateway:
         return response
 
     def _asset(self, path: str) -> Response:
-        name, mime = _ASSETS[path]
+        name, mime = self.site.pages[path]
         if name not in self._cache:
             self._cache[name] = (self._assets / name).read_bytes()
         body = self._cache[name]
@@ -284,10 +274,9 @@ class Gateway:
 
     async def _handle(self, connection: ServerConnection) -> None:
         path = urlsplit(connection.request.path if connection.request else "/").path
-        if path == TELEOP_SOCKET and self.hub is not None:
-            await self._teleop(connection)
-        elif path in self._sockets:
-            await self._sockets[path](connection)
+        handler = self.site.sockets.get(path)
+        if handler is not None:
+            await handler(connection)
         else:
             await self._relay_socket(connection)
 
@@ -318,97 +307,5 @@ class Gateway:
         except (OSError, websockets.exceptions.WebSocketException) as exc:
             log.info("viser relay closed: %s", exc)
 
-    # -- the teleop socket --------------------------------------------------------------------------------
 
-    async def _teleop(self, connection: ServerConnection) -> None:
-        assert self.hub is not None
-        request = connection.request
-        query = parse_qs(urlsplit(request.path).query) if request else {}
-        name = query.get("name", ["browser"])[0]
-        address = str(connection.remote_address[0]) if connection.remote_address else ""
-        client = self.hub.connect(name, address)
-        hub = self.hub
-        await connection.send(
-            json.dumps(
-                {
-                    "type": "welcome",
-                    "id": client.client_id,
-                    "name": client.name,
-                    "limits": {"v": hub.v_limit, "omega": hub.omega_limit},
-                }
-            )
-        )
-        pusher = asyncio.create_task(self._push_state(connection, client.client_id))
-        try:
-            async for message in connection:
-                reply = self._on_teleop_message(client.client_id, message)
-                if reply is not None:
-                    await connection.send(json.dumps(reply))
-        except websockets.exceptions.ConnectionClosed:
-            pass
-        finally:
-            hub.disconnect(client.client_id)
-            pusher.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await pusher
-
-    def _on_teleop_message(self, client_id: int, message: str | bytes) -> dict[str, Any] | None:
-        try:
-            data = json.loads(message)
-            kind = data["type"]
-        except (ValueError, KeyError, TypeError):
-            return {"type": "error", "message": "expected a JSON object with a 'type'"}
-        hub = self.hub
-        assert hub is not None
-        if kind == "cmd":
-            try:
-                seq = int(data["seq"])
-                v = float(data.get("v", 0.0))
-                omega = float(data.get("omega", 0.0))
-                deadman = bool(data.get("deadman", False))
-            except (KeyError, TypeError, ValueError):
-                return {"type": "error", "message": "cmd needs seq, v, omega, deadman"}
-            result = hub.command(client_id, seq, v, omega, deadman)
-            return {
-                "type": "ack",
-                "seq": seq,
-                "t": data.get("t"),
-                "accepted": result.accepted,
-                "reason": result.reason,
-            }
-        if kind == "take_control":
-            hub.take_control(client_id)
-        elif kind == "release_control":
-            hub.release_control(client_id)
-        elif kind == "estop":
-            hub.estop(client_id)
-        elif kind == "ping":
-            return {"type": "pong", "t": data.get("t")}
-        else:
-            return {"type": "error", "message": f"unknown message type {kind!r}"}
-        return None
-
-    async def _push_state(self, connection: ServerConnection, client_id: int) -> None:
-        with contextlib.suppress(websockets.exceptions.ConnectionClosed):
-            while self.hub is not None and self._state is not None:
-                driver = self.hub.driver
-                state = {
-                    "type": "state",
-                    **self._state(),
-                    "driver": driver.name if driver else None,
-                    "you_drive": driver is not None and driver.client_id == client_id,
-                    "clients": len(self.hub.clients),
-                }
-                await connection.send(json.dumps(state))
-                await asyncio.sleep(STATE_PERIOD_S)
-
-
-__all__ = [
-    "PLOTS_FRAME_PATH",
-    "TELEOP_FRAME_PATH",
-    "TELEOP_SOCKET",
-    "TOKEN_COOKIE",
-    "Gateway",
-    "SocketHandler",
-    "assets_folder",
-]
+__all__ = ["CSS", "HTML", "JAVASCRIPT", "TOKEN_COOKIE", "Gateway", "Site", "SocketHandler", "assets_folder"]

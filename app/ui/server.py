@@ -28,6 +28,7 @@ from app.ui.scene import ScenePanel
 from app.ui.shadow import ShadowPanel
 from app.ui.state import LiveState
 from app.ui.status import StatusPanel, flag_names
+from app.ui.teleop_socket import TeleopSocket
 from recorder.model import TICK_PERIOD_S
 
 log = logging.getLogger(__name__)
@@ -95,9 +96,8 @@ class LiveUI:
             server, self.state, runtime.mounts, fresh_s=runtime.config.safety.uwb_max_age_s
         )
         self.gateway = Gateway(
-            hub=runtime.hub,
+            site=TeleopSocket(runtime.hub, self.teleop_state).site(),
             viser_port=server.get_port(),
-            state=self.teleop_state,
             host=self.config.host,
             port=self.config.port,
             token=self.token,

@@ -22,10 +22,17 @@ import websockets
 from websockets.asyncio.server import ServerConnection
 
 from app.review.session import PANELS, ReviewSession
+from app.ui.gateway import CSS, HTML, JAVASCRIPT, Site
 
 log = logging.getLogger(__name__)
 
 PLOTS_SOCKET = "/review/ws"
+PLOTS_FRAME_PATH = "/review-plots-frame"
+PLOTS_PAGES = {
+    "/review-plots.html": ("review-plots.html", HTML),
+    "/review-plots.js": ("review-plots.js", JAVASCRIPT),
+    "/review-plots.css": ("review-plots.css", CSS),
+}
 
 
 def session_message(review: ReviewSession | None) -> dict[str, Any]:
@@ -84,6 +91,15 @@ class PlotsChannel:
         self._busy: set[ServerConnection] = set()
         self._loop: asyncio.AbstractEventLoop | None = None
         self.seeks = 0
+
+    def site(self) -> Site:
+        """The review's part of the gateway: the plot page, its frame hop and this socket."""
+        return Site(
+            pages=PLOTS_PAGES,
+            public=frozenset({"/review-plots.js", "/review-plots.css"}),
+            frames={PLOTS_FRAME_PATH: ("/review-plots.html", "?embed=1")},
+            sockets={PLOTS_SOCKET: self.handle},
+        )
 
     async def handle(self, connection: ServerConnection) -> None:
         self._loop = asyncio.get_running_loop()
@@ -154,4 +170,4 @@ class PlotsChannel:
             self._busy.discard(client)
 
 
-__all__ = ["PLOTS_SOCKET", "PlotsChannel", "label_bands", "session_message"]
+__all__ = ["PLOTS_FRAME_PATH", "PLOTS_SOCKET", "PlotsChannel", "label_bands", "session_message"]

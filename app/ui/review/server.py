@@ -28,7 +28,7 @@ from app.ui.review.labels_panel import LabelsPanel
 from app.ui.review.library_panel import LibraryPanel
 from app.ui.review.panels import EventsPanel, MetricsPanel
 from app.ui.review.player import Player
-from app.ui.review.plots_channel import PLOTS_SOCKET, PlotsChannel, label_bands, session_message
+from app.ui.review.plots_channel import PLOTS_FRAME_PATH, PlotsChannel, label_bands, session_message
 from app.ui.review.replay import ReplayScene
 from app.ui.server import UiConfig, resolve_token
 from recorder.errors import SessionError
@@ -38,7 +38,7 @@ from recorder.model import TICK_PERIOD_S
 log = logging.getLogger(__name__)
 
 PLOTS_FRAME = (
-    '<iframe src="/review-plots-frame" title="plots" '
+    f'<iframe src="{PLOTS_FRAME_PATH}" title="plots" '
     'style="width:100%;height:800px;border:0;border-radius:6px"></iframe>'
 )
 PLOTS_WIDTH_PX = 560
@@ -80,12 +80,11 @@ class ReviewUI:
         self.scene.follow.on_update(lambda _: self.player.refresh())
         self.plots = PlotsChannel(lambda: self.review, self.seek_time, self.playhead_message)
         self.gateway = Gateway(
-            hub=None,
+            site=self.plots.site(),
             viser_port=server.get_port(),
             host=self.config.host,
             port=self.config.port,
             token=self.token,
-            sockets={PLOTS_SOCKET: self.plots.handle},
         )
 
     @property
