@@ -223,7 +223,8 @@ class PolicyRegistry:
 
 
 def todays_sessions(folder: Path) -> list[Path]:
-    """The sessions in ``folder`` recorded today (the Retrain panel's default), oldest first."""
+    """The sessions in ``folder`` recorded today (the Retrain panel's default), oldest first; a crashed
+    file that ``followme review`` recovered is represented by its ``-recovered`` copy alone."""
     if not folder.is_dir():
         return []
     today = time.strftime("%Y-%m-%d")
@@ -231,6 +232,7 @@ def todays_sessions(folder: Path) -> list[Path]:
         p
         for p in folder.glob("*.mcap")
         if time.strftime("%Y-%m-%d", time.localtime(p.stat().st_mtime)) == today
+        and not p.with_name(f"{p.stem}-recovered.mcap").exists()  # the salvaged copy stands in for it
     ]
     return sorted(found, key=lambda p: p.stat().st_mtime)
 

@@ -12,13 +12,16 @@ A chunk whose content is damaged (CRC mismatch, bad compression) but whose frami
 skipped and the scan goes on, so bit rot in the middle loses one chunk, not the rest of the file.
 
 The output is written to a temporary file next to ``dst`` and renamed into place only when complete;
-the source is opened read-only and is never the destination.
+the source is opened read-only and is never the destination. Review labels beside the source
+(``NAME.labels.json``) are copied beside the output.
 """
 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import os
+import shutil
 from dataclasses import dataclass, field
 from typing import IO
 
@@ -28,6 +31,7 @@ from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
 
 import followme
+from recorder.labels import LabelsError, labels_path, load_labels, save_labels
 from recorder.mcapio import McapScanner, MessageBatch
 from recorder.metadata import RECOVERY_RECORD, ns_to_iso, utc_now_iso
 from recorder.schemas import TICK_TOPIC
@@ -55,6 +59,8 @@ class RecoverReport:
     attachments: int
     skipped_chunks: list[tuple[int, str]] = field(default_factory=list)
     """``(byte offset, cause)`` of damaged chunks left out."""
+    labels: str = ""
+    """The review labels copied beside ``dst`` (``recorder.labels``), or "" when the source had none."""
 
     @property
     def duration_s(self) -> float:
@@ -81,6 +87,7 @@ class RecoverReport:
             "metadata_records": self.metadata_records,
             "attachments": self.attachments,
             "skipped_chunks": [{"offset": offset, "cause": cause} for offset, cause in self.skipped_chunks],
+            "labels": self.labels or None,
         }
 
     def describe(self) -> str:
@@ -94,6 +101,8 @@ class RecoverReport:
         ]
         for offset, cause in self.skipped_chunks:
             lines.append(f"skipped a damaged chunk at byte {offset}: {cause}")
+        if self.labels:
+            lines.append(f"review labels copied to {self.labels}")
         width = max((len(t) for t in self.messages), default=0)
         lines += [f"  {topic:<{width}}  {count}" for topic, count in sorted(self.messages.items())]
         return "\n".join(lines)
@@ -128,7 +137,22 @@ def recover(
         with contextlib.suppress(OSError):
             os.unlink(tmp_path)
         raise
-    return report
+    return dataclasses.replace(report, labels=_copy_labels(src_path, dst_path))
+
+
+def _copy_labels(src: str, dst: str) -> str:
+    """Copy the review labels beside ``src`` to beside ``dst`` (they are by stamp: they mean the same
+    ticks there). A damaged labels file is copied as it is, so the copy is refused by training just
+    like the original; labels already beside ``dst`` are left alone."""
+    source, target = labels_path(src), labels_path(dst)
+    if not source.exists() or target.exists():
+        return ""
+    try:
+        labels = load_labels(src)
+    except LabelsError:
+        shutil.copyfile(source, target)
+        return str(target)
+    return str(save_labels(dst, dataclasses.replace(labels, session=os.path.basename(dst))))
 
 
 def _copy(scanner: McapScanner, out: IO[bytes], src: str, dst: str) -> RecoverReport:

@@ -27,3 +27,16 @@ def write_session(tmp_path: Path) -> WriteSession:
         return path, ticks
 
     return write
+
+
+def write_crashed(source: Path, target: Path, fraction: float = 0.5, age_s: float = 120.0) -> Path:
+    """What a crash leaves: the first ``fraction`` of ``source`` (no footer), last written ``age_s`` ago
+    (a file without its end that changed in the last seconds is a recording still in progress)."""
+    import os
+    import time
+
+    whole = source.read_bytes()
+    target.write_bytes(whole[: int(len(whole) * fraction)])
+    then = time.time() - age_s
+    os.utime(target, (then, then))
+    return target

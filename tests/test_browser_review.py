@@ -27,6 +27,7 @@ from recorder.labels import load_labels
 from recorder.model import EventKind
 from recorder.reader import read_session
 from tests.browser import choose, chromium, require_browser
+from tests.conftest import write_crashed
 from tests.live_helpers import wait_until
 from trainer.dataset import LABEL_REASON, DatasetConfig, load_session
 from trainer.pairs import pair_candidates
@@ -46,8 +47,7 @@ def folder(tmp_path: Path) -> Path:
     config = SimulateConfig(out=tmp_path / "walk.mcap", scenario="eight", controller="expert", duration_s=20)
     run_simulation(config)
     run_simulation(dataclasses.replace(config, out=tmp_path / "baseline.mcap", controller="baseline"))
-    whole = (tmp_path / "walk.mcap").read_bytes()
-    (tmp_path / "crashed.mcap").write_bytes(whole[: len(whole) * 4 // 5])  # what a crash leaves
+    write_crashed(tmp_path / "walk.mcap", tmp_path / "crashed.mcap", fraction=0.8)
     return tmp_path
 
 

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 
+from tests.conftest import write_crashed
 from tests.test_cli import followme, one_json_object
 
 
@@ -22,8 +23,7 @@ def folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
             "--out", str(root / f"{controller}.mcap"),
         )  # fmt: skip
         assert done.returncode == 0, done.stderr
-    whole = (root / "expert.mcap").read_bytes()
-    (root / "crashed.mcap").write_bytes(whole[: len(whole) // 2])
+    write_crashed(root / "expert.mcap", root / "crashed.mcap")
     return root
 
 

@@ -110,3 +110,23 @@ def test_the_labels_file_is_plain_json_that_names_its_session(write_session: Wri
     (segment,) = data["segments"]
     assert set(segment) == {"id", "kind", "start_ns", "end_ns", "tag", "note", "created"}
     assert not list(path.parent.glob("*.tmp"))  # the atomic write left no temporary behind
+
+
+def test_recover_takes_the_labels_along(write_session: WriteSession, tmp_path: Path) -> None:
+    from recorder.recover import recover
+    from tests.conftest import write_crashed
+
+    path, _ = write_session(3000)
+    crashed = write_crashed(path, tmp_path / "crashed.mcap", fraction=0.9)
+    segment = _segment(path, "exclude", 100, 200, "bad demo")
+    save_labels(crashed, SessionLabels(crashed.name).add(segment))
+    report = recover(crashed, tmp_path / "salvaged.mcap")
+    assert report.labels == str(labels_path(tmp_path / "salvaged.mcap"))
+    copied = load_labels(tmp_path / "salvaged.mcap")
+    assert copied.session == "salvaged.mcap" and copied.segments == (segment,)
+    assert "review labels copied" in report.describe() and report.as_dict()["labels"] == report.labels
+    labels_path(crashed).write_text("{damaged")  # copied as it is: the copy is refused like the original
+    again = recover(crashed, tmp_path / "again.mcap")
+    assert labels_path(tmp_path / "again.mcap").read_text() == "{damaged" and again.labels
+    bare = recover(path, tmp_path / "bare.mcap")  # no labels beside the source: none beside the copy
+    assert bare.labels == "" and not labels_path(tmp_path / "bare.mcap").exists()

@@ -77,6 +77,8 @@ def test_todays_sessions_lists_the_folder_oldest_first(tmp_path: Path) -> None:
     (tmp_path / "notes.txt").write_text("x")
     assert [p.name for p in todays_sessions(tmp_path)] == ["b.mcap", "a.mcap"]
     assert todays_sessions(tmp_path / "missing") == []
+    (tmp_path / "b-recovered.mcap").write_bytes(b"")  # the review recovered b: the copy stands in for it
+    assert [p.name for p in todays_sessions(tmp_path)] == ["a.mcap", "b-recovered.mcap"]
 
 
 def _mode(runtime: Any) -> Any:

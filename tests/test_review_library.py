@@ -10,6 +10,7 @@ from app.clock import SimulatedClock
 from app.live import LiveConfig, LiveRuntime
 from app.review.library import list_entry, scan_library
 from app.simulate import SimulateConfig, run_simulation
+from tests.conftest import write_crashed
 
 
 @pytest.fixture(scope="module")
@@ -28,8 +29,7 @@ def folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
     runtime.loop.run(max_ticks=25)
     live = runtime.recording.stop()
     assert live is not None
-    whole = (root / "sim-line.mcap").read_bytes()
-    (root / "crashed.mcap").write_bytes(whole[: len(whole) // 2])  # what a crash leaves: no footer
+    write_crashed(root / "sim-line.mcap", root / "crashed.mcap")  # no footer, written minutes ago
     (root / "notes.mcap").write_text("not a recording\n")
     (root / "other.txt").write_text("ignored: not .mcap")
     return root
@@ -61,3 +61,11 @@ def test_an_entry_carries_what_the_summary_and_metadata_say(folder: Path) -> Non
 def test_a_missing_file_is_an_entry_too(tmp_path: Path) -> None:
     entry = list_entry(tmp_path / "gone.mcap")
     assert entry.status == "unreadable" and "gone.mcap" in entry.reason
+
+
+def test_a_file_without_its_end_written_seconds_ago_is_a_recording_not_a_crash(
+    folder: Path, tmp_path: Path
+) -> None:
+    live = write_crashed(folder / "sim-line.mcap", tmp_path / "now.mcap", age_s=1.0)
+    entry = list_entry(live)
+    assert entry.status == "recording" and not entry.recoverable and "being recorded" in entry.reason

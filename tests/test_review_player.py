@@ -7,6 +7,7 @@ import threading
 import time
 from collections.abc import Iterator
 
+import numpy as np
 import pytest
 
 from app.ui.review.player import Player
@@ -35,9 +36,9 @@ class Frames:
 @pytest.fixture
 def player() -> Iterator[tuple[Player, Frames]]:
     frames = Frames()
-    player = Player(frames, period_s=0.02, fps=30.0)
+    player = Player(frames, fps=30.0)
     player.start()
-    player.load(10_000)
+    player.load(np.arange(10_000, dtype=np.float64) * 0.02)
     try:
         yield player, frames
     finally:
@@ -99,3 +100,21 @@ def test_a_frame_that_fails_is_logged_and_the_next_one_is_drawn(player: tuple[Pl
     p.refresh()  # the same row again (labels or scene options changed)
     count = len(frames.rows)
     assert wait_until(lambda: len(frames.rows) == count + 1, 2.0) and frames.last == 20
+
+
+def test_a_gap_in_the_recording_lasts_as_long_as_it_did() -> None:
+    frames = Frames()
+    player = Player(frames, fps=30.0)
+    player.start()
+    try:
+        times = np.concatenate([np.arange(50) * 0.02, 11.0 + np.arange(50) * 0.02])  # 10 s lost between
+        player.load(times)
+        player.set_speed(8.0)
+        player.play(True)
+        time.sleep(0.6)  # 4.8 s of session time: inside the gap, still on its last tick before it
+        assert player.row == 49 and player.playing
+        assert wait_until(lambda: player.row >= 50, 2.0)  # after about 1.25 s in all
+        player.seek_row(75)
+        assert player.row == 75
+    finally:
+        player.close()

@@ -13,7 +13,9 @@ the list with its status and the reason, so the operator sees it and can recover
 from __future__ import annotations
 
 import json
+import math
 import os
+import time
 from collections.abc import Iterable
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -29,6 +31,10 @@ from recorder.errors import (
 from recorder.labels import LabelsError, load_labels
 from recorder.reader import SessionSummary, read_summary
 
+BEING_WRITTEN_S = 10.0
+"""A file without its end that changed this recently is a recording in progress, not a crash (the
+writer flushes at least every second): it is listed as ``recording`` and not offered for recovery."""
+
 STATUS_BY_ERROR: tuple[tuple[type[SessionError], str], ...] = (
     (TruncatedSessionError, "truncated"),
     (CorruptSessionError, "corrupt"),
@@ -43,7 +49,8 @@ class LibraryEntry:
 
     path: str
     status: str
-    """``ok``, or why not: ``truncated``, ``corrupt``, ``not-mcap``, ``not-a-session``, ``unreadable``."""
+    """``ok``, or why not: ``recording`` (being written now), ``truncated``, ``corrupt``, ``not-mcap``,
+    ``not-a-session``, ``unreadable``."""
     reason: str = ""
     file_size: int = 0
     name: str = ""
@@ -84,6 +91,13 @@ def list_entry(path: str | os.PathLike[str]) -> LibraryEntry:
         summary = read_summary(name)
     except SessionError as exc:
         status = next((s for kind, s in STATUS_BY_ERROR if isinstance(exc, kind)), "unreadable")
+        age = _age_s(name)
+        if status == "truncated" and age < BEING_WRITTEN_S:
+            reason = (
+                f"{name}: written to {age:.0f} s ago: it is being recorded (or its recorder stopped just "
+                "now); rescan in a moment"
+            )
+            return LibraryEntry(name, "recording", reason, file_size=_size(name))
         return LibraryEntry(name, status, str(exc), file_size=_size(name))
     except OSError as exc:
         return LibraryEntry(name, "unreadable", f"{name}: {exc.strerror or exc}", file_size=_size(name))
@@ -149,6 +163,13 @@ def _json_dict(text: str | None) -> dict[str, int]:
     if not isinstance(parsed, dict):
         return {}
     return {str(k): int(v) for k, v in parsed.items() if isinstance(v, int)}
+
+
+def _age_s(path: str) -> float:
+    try:
+        return max(time.time() - os.path.getmtime(path), 0.0)
+    except OSError:
+        return math.inf
 
 
 def _size(path: str) -> int:

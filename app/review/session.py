@@ -7,7 +7,7 @@ playhead is an index into arrays, never a computation over the session:
 - the chair's pose per tick: ground truth when every tick has it (a simulated session), otherwise
   dead-reckoned from the applied commands (all a chair without odometry knows; it drifts);
 - the leader per tick: the true position (ground truth) and the radios' estimate in the world frame
-  (the mean of the points each fresh radio's range and angle designate, as the live scene fuses them);
+  (fused as the live scene fuses them: :func:`app.sim.geometry.estimate_leader`);
 - the plotted channels (ranges, angles, human / policy / applied commands, distance and angular
   offset, the last two from :func:`app.evaluation.metrics.run_series`, so they are what the metrics
   judge: ground truth in a simulated session, the radios otherwise);
@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
 from typing import Any
@@ -39,9 +39,9 @@ from app.evaluation.metrics import (
     run_series,
 )
 from app.evaluation.shadow import ShadowMetrics, ShadowTracker
-from app.sim.geometry import RadioMount
+from app.sim.geometry import RadioMount, estimate_leader
 from recorder.arrays import SessionArrays
-from recorder.labels import SessionLabels, load_labels
+from recorder.labels import LabelsError, SessionLabels, load_labels
 from recorder.metadata import radio_mounts
 from recorder.model import TICK_PERIOD_S, Command, Mode
 from recorder.reader import read_session
@@ -129,34 +129,58 @@ def _runs(mask: BoolArray) -> list[tuple[int, int]]:
     return list(zip(starts.tolist(), ends.tolist(), strict=True))
 
 
+MAX_STEP_S = 0.2
+"""Dead reckoning counts at most this much motion across a gap in the ticks (as the live scene does)."""
+
+
 def dead_reckon(applied: F64, t: F64) -> F64:
-    """``(N, 3)`` poses from integrating ``(v, omega)`` (unicycle), starting at the origin."""
+    """``(N, 3)`` poses from the applied commands (unicycle), from the origin at the first tick.
+
+    Each command drives the interval until the next tick (what the base was told at tick ``i`` moves
+    the chair between ``i`` and ``i + 1``); a gap counts at most :data:`MAX_STEP_S`. The live scene's
+    odometry (:class:`app.ui.state.LiveState`) integrates the same way, so both draw the same path.
+    """
     n = len(t)
-    dt = np.diff(t, prepend=t[0] if n else 0.0)
-    dt = np.clip(dt, 0.0, 0.2)  # a gap is not motion at the last command
-    v = np.nan_to_num(applied[:, 0])
-    w = np.nan_to_num(applied[:, 1])
+    out = np.zeros((n, 3))
+    if n < 2:
+        return out
+    dt = np.clip(np.diff(t), 0.0, MAX_STEP_S)
+    v = np.nan_to_num(applied[:-1, 0])
+    w = np.nan_to_num(applied[:-1, 1])
     yaw = np.cumsum(w * dt)
-    x = np.cumsum(v * np.cos(yaw) * dt)
-    y = np.cumsum(v * np.sin(yaw) * dt)
-    return np.stack([x, y, yaw], axis=1)
+    out[1:, 0] = np.cumsum(v * np.cos(yaw) * dt)
+    out[1:, 1] = np.cumsum(v * np.sin(yaw) * dt)
+    out[1:, 2] = yaw
+    return out
 
 
 def leader_estimate_chair(arrays: SessionArrays, mounts: tuple[RadioMount, RadioMount]) -> F64:
-    """``(N, 2)`` the leader in the chair frame from fresh (range, angle) fixes; NaN without one."""
+    """``(N, 2)`` the leader in the chair frame, fused as :func:`app.sim.geometry.estimate_leader` does
+    (the live scene's estimate); NaN where the radios say nothing about direction.
+
+    The angle fixes (almost every tick) are computed over whole columns; the rare ticks with two fresh
+    ranges and no angle go through ``estimate_leader`` itself for its trilateration.
+    """
     with np.errstate(invalid="ignore"):
-        fresh = arrays.range_valid & arrays.aoa_valid & (arrays.uwb_age <= MAX_READING_AGE_S)
+        fresh = arrays.range_valid & (arrays.uwb_age <= MAX_READING_AGE_S)
+    fix = fresh & arrays.aoa_valid
     xs, ys = [], []
     for k, mount in enumerate(mounts):
+        ranges = np.maximum(arrays.ranges[:, k], 0.0)
         angle = mount.yaw + arrays.aoas[:, k]
-        xs.append(np.where(fresh[:, k], mount.x + arrays.ranges[:, k] * np.cos(angle), np.nan))
-        ys.append(np.where(fresh[:, k], mount.y + arrays.ranges[:, k] * np.sin(angle), np.nan))
+        xs.append(np.where(fix[:, k], mount.x + ranges * np.cos(angle), np.nan))
+        ys.append(np.where(fix[:, k], mount.y + ranges * np.sin(angle), np.nan))
     x, y = np.stack(xs), np.stack(ys)
-    count = np.isfinite(x).sum(axis=0)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        mean_x = np.where(count > 0, np.nansum(x, axis=0) / count, np.nan)
-        mean_y = np.where(count > 0, np.nansum(y, axis=0) / count, np.nan)
-    return np.stack([mean_x, mean_y], axis=1)
+    count = fix.sum(axis=1)
+    out = np.full((len(arrays), 2), np.nan)
+    with np.errstate(invalid="ignore"):
+        out[:, 0] = np.where(count > 0, np.nansum(x, axis=0) / np.maximum(count, 1), np.nan)
+        out[:, 1] = np.where(count > 0, np.nansum(y, axis=0) / np.maximum(count, 1), np.nan)
+    for row in np.flatnonzero((count == 0) & fresh.all(axis=1)).tolist():
+        found = estimate_leader(arrays.tick(row).observation, mounts, max_age_s=MAX_READING_AGE_S)
+        if found is not None:
+            out[row] = found
+    return out
 
 
 def chair_to_world_array(pose: F64, local: F64) -> F64:
@@ -223,8 +247,10 @@ class ReviewSession:
     channels: dict[str, F64]
     events: list[ReviewEvent]
     labels: SessionLabels
+    labels_problem: str = ""
+    """Why the labels file beside the session could not be read (then ``labels`` is empty and the
+    review must not write over it); empty when it was fine or absent."""
     open_s: float = 0.0
-    extra: dict[str, Any] = field(default_factory=dict)
 
     @property
     def name(self) -> str:
@@ -339,19 +365,24 @@ def _channels(arrays: SessionArrays, series: RunSeries) -> dict[str, F64]:
 def _events(arrays: SessionArrays) -> list[ReviewEvent]:
     start = int(arrays.stamp_ns[0]) if len(arrays) else 0
     out = []
-    for event, row in zip(arrays.events, arrays.event_rows.tolist(), strict=True):
+    for event, recorded_row in zip(arrays.events, arrays.event_rows.tolist(), strict=True):
         kind = event.kind.value
         if kind in ("session_start", "session_end"):
             continue
-        t = float(arrays.t[row]) if row >= 0 else (event.stamp_ns - start) / 1e9
+        if recorded_row < 0:  # no tick has its stamp (a recovered file lost it): the tick at or before it
+            t = (event.stamp_ns - start) / 1e9
+            row = max(int(np.searchsorted(arrays.t, t, side="right")) - 1, 0)
+        else:
+            row, t = recorded_row, float(arrays.t[recorded_row])
         heading = _EVENT_TEXT.get(kind, kind.replace("_", " "))
         text = f"{heading}: {event.detail}" if event.detail else heading
-        out.append(ReviewEvent(max(row, 0), t, kind, text))
+        out.append(ReviewEvent(row, t, kind, text))
     return out
 
 
 def open_review(path: str | os.PathLike[str]) -> ReviewSession:
-    """Read and prepare a session for review (raises ``recorder.errors.SessionError`` for a bad file)."""
+    """Read and prepare a session for review (raises ``recorder.errors.SessionError`` for a bad file;
+    a damaged labels file does not stop it: see ``labels_problem``)."""
     import time
 
     started = time.perf_counter()
@@ -366,6 +397,10 @@ def open_review(path: str | os.PathLike[str]) -> ReviewSession:
         pose, source = dead_reckon(arrays.applied, arrays.t), "dead_reckoning"
     leader_true = np.where(truth[:, None], arrays.leader_pose[:, :2], np.nan)
     estimate = chair_to_world_array(pose, leader_estimate_chair(arrays, mounts))
+    try:
+        labels, problem = load_labels(name), ""
+    except LabelsError as exc:  # still reviewable; the labels panel says why and does not write
+        labels, problem = SessionLabels(Path(name).name), str(exc)
     review = ReviewSession(
         path=name,
         arrays=arrays,
@@ -377,7 +412,8 @@ def open_review(path: str | os.PathLike[str]) -> ReviewSession:
         series=series,
         channels=_channels(arrays, series),
         events=_events(arrays),
-        labels=load_labels(name),
+        labels=labels,
+        labels_problem=problem,
     )
     review.open_s = time.perf_counter() - started
     return review

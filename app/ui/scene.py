@@ -124,10 +124,13 @@ class SceneView:
         )
         circle = _unit_circle()
         self._radios: list[tuple[viser.LineSegmentsHandle, viser.LineSegmentsHandle, viser.BoxHandle]] = []
+        self._radio_frames: list[viser.FrameHandle] = []
         for k, mount in enumerate(mounts, start=1):
             name = f"/chair/radio{k}"
-            scene.add_frame(
-                name, show_axes=False, position=(mount.x, mount.y, 0.5), wxyz=_yaw_quaternion(mount.yaw)
+            self._radio_frames.append(
+                scene.add_frame(
+                    name, show_axes=False, position=(mount.x, mount.y, 0.5), wxyz=_yaw_quaternion(mount.yaw)
+                )
             )
             box = scene.add_box(
                 f"{name}/device",
@@ -188,6 +191,13 @@ class SceneView:
             visible=False,
         )
         self._colours: list[tuple[int, int, int] | None] = [None, None]
+
+    def set_mounts(self, mounts: tuple[RadioMount, RadioMount]) -> None:
+        """Move the radios to ``mounts`` (a recording says where its radios sat)."""
+        self.mounts = mounts
+        for frame, mount in zip(self._radio_frames, mounts, strict=True):
+            frame.position = (mount.x, mount.y, 0.5)
+            frame.wxyz = _yaw_quaternion(mount.yaw)
 
     def leader_estimate(self, tick: Tick, pose: Pose2D) -> tuple[float, float] | None:
         """The radios' fused estimate of the leader, in the world frame (``None``: no fix)."""

@@ -24,6 +24,8 @@ F64 = npt.NDArray[np.float64]
 
 PLOT_SECONDS = 10.0
 """How much history the live plots show."""
+MAX_STEP_S = 0.2
+"""Dead reckoning counts at most this much motion across a gap in the ticks."""
 TRAIL_POINTS = 300
 """Trail length (points, one every 5 ticks: 30 s)."""
 
@@ -83,6 +85,7 @@ class LiveState:
         self._radio_stamps = [0, 0]
         self._odometry = Pose2D()
         self._last_t: float | None = None
+        self._last_applied = Command()
         self._trail_chair: deque[tuple[float, float]] = deque(maxlen=TRAIL_POINTS)
         self._trail_leader: deque[tuple[float, float]] = deque(maxlen=TRAIL_POINTS)
         self._trail_estimate: deque[tuple[float, float]] = deque(maxlen=TRAIL_POINTS)
@@ -126,16 +129,17 @@ class LiveState:
         self.ticked.set()
 
     def _advance_pose(self, tick: Tick, t: float) -> None:
-        dt = TICK_PERIOD_S if self._last_t is None else min(max(t - self._last_t, 0.0), 0.2)
+        dt = 0.0 if self._last_t is None else min(max(t - self._last_t, 0.0), MAX_STEP_S)
         self._last_t = t
+        previous, self._last_applied = self._last_applied, tick.applied
         if tick.truth is not None:
             chair = tick.truth.chair
             self._odometry = chair
-        else:  # dead reckoning from what was applied: the only pose a chair without odometry has
+        else:  # dead reckoning: the previous tick's command drove the chair until this one
             p = self._odometry
-            yaw = p.yaw + tick.applied.omega * dt
+            yaw = p.yaw + previous.omega * dt
             self._odometry = Pose2D(
-                p.x + tick.applied.v * math.cos(yaw) * dt, p.y + tick.applied.v * math.sin(yaw) * dt, yaw
+                p.x + previous.v * math.cos(yaw) * dt, p.y + previous.v * math.sin(yaw) * dt, yaw
             )
         if tick.index % 5 == 0:
             self._trail_chair.append((self._odometry.x, self._odometry.y))

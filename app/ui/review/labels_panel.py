@@ -8,13 +8,14 @@ next training (``followme train`` or the live Retrain panel) does.
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable
 
 import viser
 
 from app.review.session import ReviewSession
 from app.ui.review.library_panel import duration_text
-from recorder.labels import LABEL_KINDS, LabelsError, Segment, SessionLabels, save_labels
+from recorder.labels import LABEL_KINDS, LabelsError, Segment, SessionLabels, load_labels, save_labels
 from trainer.dataset import LABEL_REASON, DatasetConfig, session_data
 from trainer.errors import DatasetError
 
@@ -70,15 +71,23 @@ class LabelsPanel:
         self.go.on_click(lambda _: self._go())
         self.delete.on_click(lambda _: self._delete())
         self._options: dict[str, Segment] = {}
+        self._lock = threading.RLock()
+        """viser runs callbacks on a thread pool: two clicks (or two browsers) edit one at a time."""
         self._show_marks()
 
     def load(self, review: ReviewSession) -> None:
-        self.review = review
-        self.start_s = self.end_s = None
-        for button in (self.mark_start, self.mark_end):
-            button.disabled = False
-        self.message.content = ""
-        self._refresh()
+        with self._lock:
+            self.review = review
+            self.start_s = self.end_s = None
+            for button in (self.mark_start, self.mark_end):
+                button.disabled = False
+            self.message.content = (
+                f"**The labels file cannot be read:** {review.labels_problem}. Fix or delete it; until then "
+                "no label is shown, none can be added here, and training refuses this session."
+                if review.labels_problem
+                else ""
+            )
+            self._refresh()
 
     def _mark(self, *, start: bool) -> None:
         if start:
@@ -91,25 +100,28 @@ class LabelsPanel:
         start = duration_text(self.start_s) if self.start_s is not None else "–"
         end = duration_text(self.end_s) if self.end_s is not None else "–"
         self.marks.content = f"Segment: start **{start}**, end **{end}** (move the playhead, then mark)"
-        self.add.disabled = self.review is None or self.start_s is None or self.end_s is None
+        review = self.review
+        writable = review is not None and not review.labels_problem
+        self.add.disabled = not writable or self.start_s is None or self.end_s is None
 
     def _add(self) -> None:
-        review = self.review
-        if review is None or self.start_s is None or self.end_s is None:
-            return
-        first, last = sorted((self.start_s, self.end_s))
-        kind = self.kind.value
-        segment = Segment(
-            kind=kind,
-            start_ns=review.stamp_at(first),
-            end_ns=review.stamp_at(last),
-            tag=self.tag.value.strip(),
-        )
-        self._save(review, review.labels.add(segment))
-        what = "Excluded" if kind == "exclude" else "Tagged"
-        self.message.content = f"{what} {duration_text(first)}–{duration_text(last)}."
-        self.start_s = self.end_s = None
-        self._show_marks()
+        with self._lock:
+            review = self.review
+            if review is None or self.start_s is None or self.end_s is None:
+                return
+            first, last = sorted((self.start_s, self.end_s))
+            kind = self.kind.value
+            segment = Segment(
+                kind=kind,
+                start_ns=review.stamp_at(first),
+                end_ns=review.stamp_at(last),
+                tag=self.tag.value.strip(),
+            )
+            if self._change(review, lambda labels: labels.add(segment), select=segment.id):
+                what = "Excluded" if kind == "exclude" else "Tagged"
+                self.message.content = f"{what} {duration_text(first)}–{duration_text(last)}."
+                self.start_s = self.end_s = None
+                self._show_marks()
 
     def _selected(self) -> Segment | None:
         return self._options.get(self.existing.value)
@@ -120,24 +132,42 @@ class LabelsPanel:
             self.seek_row(self.review.row_at(self.review.label_time(segment.start_ns)))
 
     def _delete(self) -> None:
-        segment = self._selected()
-        review = self.review
-        if segment is None or review is None:
-            return
-        self._save(review, review.labels.remove(segment.id))
-        self.message.content = "Label deleted."
+        with self._lock:
+            segment = self._selected()
+            review = self.review
+            if segment is None or review is None:
+                return
+            if self._change(review, lambda labels: labels.remove(segment.id)):
+                self.message.content = f"Deleted the label {self.existing.value.split('. ', 1)[-1]}."
 
-    def _save(self, review: ReviewSession, labels: SessionLabels) -> None:
+    def _change(
+        self, review: ReviewSession, edit: Callable[[SessionLabels], SessionLabels], select: str | None = None
+    ) -> bool:
+        """Apply ``edit`` to the labels as they are on disk now (another browser or process may have
+        changed them since this session was opened) and save; False (and a message) if it failed."""
+        if review.labels_problem:
+            return False
         try:
+            labels = edit(load_labels(review.path))
             save_labels(review.path, labels)
-        except (OSError, LabelsError) as exc:
+        except LabelsError as exc:
             self.message.content = f"**Labels not saved:** {exc}"
-            return
+            return False
+        except KeyError:  # show what is on disk now
+            review.labels = load_labels(review.path)
+            self._refresh()
+            self.on_change(review)
+            self.message.content = "That label was already deleted (by another browser?)."
+            return False
+        except OSError as exc:
+            self.message.content = f"**Labels not saved:** {exc.strerror or exc}"
+            return False
         review.labels = labels
-        self._refresh()
+        self._refresh(select)
         self.on_change(review)
+        return True
 
-    def _refresh(self) -> None:
+    def _refresh(self, select: str | None = None) -> None:
         review = self.review
         if review is None:
             return
@@ -151,9 +181,10 @@ class LabelsPanel:
             self._options[f"{len(self._options) + 1}. {text}"] = segment
         options = tuple(self._options) or (_NONE,)
         self.existing.options = options
-        self.existing.value = options[-1]  # type: ignore[misc]
+        chosen = next((o for o, s in self._options.items() if s.id == select), options[0])
+        self.existing.value = chosen  # type: ignore[misc]
         for button in (self.go, self.delete):
-            button.disabled = not self._options
+            button.disabled = not self._options or bool(review.labels_problem)
         self.impact.content = training_impact(review)
         self._show_marks()
 

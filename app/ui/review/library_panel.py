@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import logging
 import os
-import shutil
+import threading
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -95,6 +95,7 @@ class LibraryPanel:
         self.on_open = on_open
         self.entries: list[LibraryEntry] = []
         self._by_option: dict[str, LibraryEntry] = {}
+        self._lock = threading.Lock()
         gui = server.gui
         with gui.add_folder("Library"):
             self.table = gui.add_markdown("")
@@ -118,11 +119,11 @@ class LibraryPanel:
         return f"{index}. {entry.name} · {start} · {duration_text(entry.duration_s)}"
 
     def rescan(self, select: str | None = None) -> None:
+        previous = self.selected.path if self.selected is not None else None
         self.entries = scan_library(self.sources)
         self._by_option = {self.option(k, e): e for k, e in enumerate(self.entries, start=1)}
         self.table.content = library_markdown(self.entries)
         options = tuple(self._by_option) or (_NONE,)
-        previous = self.selected.path if self.selected is not None else None
         self.choice.options = options
         wanted = select or previous
         match = next((o for o, e in self._by_option.items() if e.path == wanted), None)
@@ -140,9 +141,6 @@ class LibraryPanel:
         if match is not None and self.choice.value != match:
             self.choice.value = match  # type: ignore[misc]
 
-    def entry_for(self, path: str) -> LibraryEntry | None:
-        return next((e for e in self.entries if e.path == path), None)
-
     def _show_details(self) -> None:
         entry = self.selected
         self.details.content = entry_details(entry) if entry is not None else ""
@@ -158,6 +156,10 @@ class LibraryPanel:
         self.message.content = f"**Could not open:** {problem}" if problem else ""
 
     def _recover(self) -> None:
+        with self._lock:  # two clicks must not both write the same free name
+            self._recover_selected()
+
+    def _recover_selected(self) -> None:
         from recorder.recover import recover
 
         entry = self.selected
@@ -172,13 +174,12 @@ class LibraryPanel:
             return
         if report.ticks == 0:
             target.unlink(missing_ok=True)
+            labels_path(target).unlink(missing_ok=True)
             self.message.content = (
                 "**Nothing to recover:** no complete chunk of ticks is in the file "
                 "(it was cut before the recorder wrote its first chunk)."
             )
             return
-        if labels_path(source).exists():  # labels are by stamp: they mean the same ticks in the copy
-            shutil.copyfile(labels_path(source), labels_path(target))
         self.message.content = (
             f"Recovered {report.ticks:,} ticks into `{target.name}` (the original is kept as it was)."
         )

@@ -60,7 +60,7 @@ class ReplayScene(SceneView):
 
     def load(self, review: ReviewSession) -> None:
         self.review = review
-        self.mounts = review.mounts
+        self.set_mounts(review.mounts)
         step = max(1, len(review) // PATH_POINTS)
         self._path_chair.points = _dots(_points(review.chair_pose[::step, :2]))
         self._path_leader.points = _dots(_points(review.leader_true[::step]))

@@ -33,7 +33,6 @@ from app.ui.review.replay import ReplayScene
 from app.ui.server import UiConfig, resolve_token
 from recorder.errors import SessionError
 from recorder.labels import LabelsError
-from recorder.model import TICK_PERIOD_S
 
 log = logging.getLogger(__name__)
 
@@ -61,7 +60,7 @@ class ReviewUI:
         self._open_lock = threading.Lock()
         self._lock = threading.RLock()
         """Held while the open session is swapped and while a frame is drawn: a frame never mixes two."""
-        self.player = Player(self._render, period_s=TICK_PERIOD_S, fps=fps)
+        self.player = Player(self._render, fps=fps)
         self.library = LibraryPanel(server, sources, self.open)
         self.controls = PlayerControls(server, self.player)
         self.events = EventsPanel(server, self.player.seek_row)
@@ -115,7 +114,7 @@ class ReviewUI:
                 return f"{path}: the session has no ticks"
             with self._lock:
                 self.review = review
-                self.player.load(len(review))
+                self.player.load(review.arrays.t)
                 with self.viser.atomic():
                     self.scene.load(review)
                     self.controls.load(review)
