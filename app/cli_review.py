@@ -49,15 +49,14 @@ def _check_sources(sources: list[Path]) -> None:
 
 
 def _library_text(entries: list[Any]) -> str:
-    from app.ui.review.library_panel import duration_text, modes_text
+    from app.review.library import duration_text, modes_text, notable
 
     lines = []
     for e in entries:
         if e.ok:
-            takeovers, estops = e.events.get("takeover", 0), e.events.get("estop", 0)
             lines.append(
                 f"{e.name:<28} {(e.start or '')[:19]:<20} {duration_text(e.duration_s):>8} "
-                f"{modes_text(e):<24} takeovers {takeovers:<3} e-stops {estops}"
+                f"{modes_text(e):<24} {notable(e)}".rstrip()
             )
         else:
             lines.append(f"{Path(e.path).name:<28} {e.status.upper()}: {e.reason}")
@@ -87,7 +86,9 @@ def cmd_review(args: argparse.Namespace) -> int:
             ui.close()
             raise BadInputError(problem)
     if args.json:
-        sys.stdout.write(json.dumps({"url": ui.url, "sessions": len(ui.library.entries)}) + "\n")
+        entries = ui.library.entries
+        listed = {"sessions": sum(e.ok for e in entries), "other_files": sum(not e.ok for e in entries)}
+        sys.stdout.write(json.dumps({"url": ui.url, **listed}) + "\n")
     else:
         print(f"followme review: {ui.url}", flush=True)
     sys.stdout.flush()
@@ -110,14 +111,20 @@ def cmd_compare(args: argparse.Namespace) -> int:
     a, b = read_session(args.a), read_session(args.b)
     ma, mb = run_metrics(a), run_metrics(b)
     payload = {
-        "a": {"path": str(args.a), **ma.as_dict()},
-        "b": {"path": str(args.b), **mb.as_dict()},
+        "a": {"path": str(args.a), "truncated": a.truncated, **ma.as_dict()},
+        "b": {"path": str(args.b), "truncated": b.truncated, **mb.as_dict()},
         "rows": [
             {"key": r.key, "a": _json(r.a), "b": _json(r.b), "better": r.better}
             for r in compare_metrics(ma, mb)
         ],
     }
-    emit(args, payload, compare_markdown(ma, mb, args.a.stem, args.b.stem))
+    text = compare_markdown(ma, mb, args.a.stem, args.b.stem)
+    for name, arrays in ((args.a, a), (args.b, b)):
+        if arrays.truncated:  # every complete tick was read; the end is missing
+            text += (
+                f"\n\n*{name.name} is truncated ({arrays.truncation}): its figures cover the part on disk.*"
+            )
+    emit(args, payload, text)
     return EXIT_OK
 
 

@@ -72,7 +72,8 @@ def test_a_damaged_labels_file_is_refused_with_the_reason(
     assert caught.value.path == str(labels_path(path))
     with pytest.raises(DatasetError, match="labels cannot be used"):  # never trained as if unlabelled
         load_session(path, DatasetConfig())
-    assert list_entry(path).labels == {"unreadable": 1}
+    entry = list_entry(path)
+    assert entry.ok and entry.labels == {} and problem in entry.labels_problem
 
 
 def test_the_trainer_leaves_out_exactly_the_excluded_candidates(write_session: WriteSession) -> None:

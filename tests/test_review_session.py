@@ -126,3 +126,38 @@ def test_compare_marks_the_better_side_where_there_is_one(simulated: Path) -> No
     assert "| angle MAE (°) | **" in table and "Not measured alike" not in table
     uwb = RunMetrics(**{**a.__dict__, "geometry_source": "uwb"})
     assert "Not measured alike" in compare_markdown(a, uwb, "sim", "radios")
+
+
+def test_the_estimate_on_every_tick_is_the_live_scenes_fusion(write_session: WriteSession) -> None:
+    path, _ = write_session(3000, seed=3)
+    review = open_review(path)
+    a = review.arrays
+    no_angle = a.range_valid.all(axis=1) & ~a.aoa_valid.any(axis=1)
+    checked = 0
+    for row in range(len(a)):
+        pose = review.chair_pose[row]
+        found = estimate_leader(a.tick(row).observation, review.mounts, max_age_s=0.15)
+        if found is None:
+            assert np.isnan(review.leader_estimate[row]).all()
+            continue
+        world = chair_to_world(float(pose[0]), float(pose[1]), float(pose[2]), found[0], found[1])
+        assert review.leader_estimate[row] == pytest.approx(world, abs=1e-9)
+        checked += 1
+    assert checked > 2500 and no_angle.any()  # the trilaterated ticks are among them
+
+
+def test_review_and_live_scene_dead_reckon_the_same_path(write_session: WriteSession) -> None:
+    import dataclasses
+
+    from app.ui.state import LiveState
+
+    path, ticks = write_session(2000, seed=1)
+    state = LiveState()
+    for tick in ticks:
+        state.on_tick(dataclasses.replace(tick, truth=None))  # a chair without ground truth
+    review = open_review(path)
+    reckoned = dead_reckon(review.arrays.applied, review.arrays.t)[-1]
+    live = state.chair_pose
+    # The live state differences epoch seconds (1.7e9 s: 0.2 µs resolution), hence micrometres apart.
+    assert [live.x, live.y] == pytest.approx(reckoned[:2], abs=1e-4)
+    assert math.remainder(live.yaw - reckoned[2], 2 * math.pi) == pytest.approx(0.0, abs=1e-5)

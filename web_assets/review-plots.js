@@ -777,6 +777,7 @@
   }
 
   function onLabels(msg) {
+    if (msg.id !== undefined && msg.id !== S.sessionId) return;  // another session's, sent before a switch
     S.labels = arr(msg.labels);
     S.dirty = true;
     render();

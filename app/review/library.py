@@ -68,8 +68,9 @@ class LibraryEntry:
     source: str = ""
     """What made it (the ``source`` metadata: ``simulator``, ``radios``, an importer...)."""
     labels: dict[str, int] = field(default_factory=dict)
-    """Review labels beside the file, counted by kind (``exclude``, ``tag``); ``{"unreadable": 1}``
-    when its labels file is damaged."""
+    """Review labels beside the file, counted by kind (``exclude``, ``tag``)."""
+    labels_problem: str = ""
+    """Why the labels file beside it cannot be read (training refuses the session until it is fixed)."""
 
     @property
     def ok(self) -> bool:
@@ -101,18 +102,14 @@ def list_entry(path: str | os.PathLike[str]) -> LibraryEntry:
         return LibraryEntry(name, status, str(exc), file_size=_size(name))
     except OSError as exc:
         return LibraryEntry(name, "unreadable", f"{name}: {exc.strerror or exc}", file_size=_size(name))
-    return replace(_entry(summary), labels=_label_counts(name))
-
-
-def _label_counts(path: str) -> dict[str, int]:
     try:
-        segments = load_labels(path).segments
-    except LabelsError:
-        return {"unreadable": 1}
+        segments = load_labels(name).segments
+    except LabelsError as exc:
+        return replace(_entry(summary), labels_problem=exc.cause)
     counts: dict[str, int] = {}
     for segment in segments:
         counts[segment.kind] = counts.get(segment.kind, 0) + 1
-    return counts
+    return replace(_entry(summary), labels=counts)
 
 
 def scan_library(sources: Iterable[str | os.PathLike[str]]) -> list[LibraryEntry]:
@@ -155,6 +152,38 @@ def _entry(summary: SessionSummary) -> LibraryEntry:
     )
 
 
+_SHORT = {"manual": "man", "shadow": "sha", "autonomous": "aut", "baseline": "base"}
+
+
+def duration_text(seconds: float) -> str:
+    """``m:ss.s``, as the review shows times and lengths."""
+    minutes, rest = divmod(round(max(seconds, 0.0), 1), 60.0)
+    return f"{int(minutes)}:{rest:04.1f}"
+
+
+def modes_text(entry: LibraryEntry) -> str:
+    """Mode shares in a few characters: ``man 20% sha 20% aut 60%``."""
+    return " ".join(f"{_SHORT.get(m, m)} {100 * share:.0f}%" for m, share in entry.modes.items()) or "–"
+
+
+def _count(n: int, word: str) -> str:
+    return f"{n} {word}{'' if n == 1 else 's'}"
+
+
+def notable(entry: LibraryEntry) -> str:
+    """Takeovers, e-stops and review labels, only those there are (a clean session says nothing)."""
+    parts = []
+    if takeovers := entry.events.get("takeover", 0):
+        parts.append(_count(takeovers, "takeover"))
+    if estops := entry.events.get("estop", 0):
+        parts.append(_count(estops, "e-stop"))
+    for kind, n in entry.labels.items():
+        parts.append(f"{n} {kind}" if kind != "exclude" else f"{n} excluded")
+    if entry.labels_problem:
+        parts.append("⚠ labels unreadable")
+    return ", ".join(parts)
+
+
 def _json_dict(text: str | None) -> dict[str, int]:
     try:
         parsed = json.loads(text) if text else {}
@@ -179,4 +208,4 @@ def _size(path: str) -> int:
         return 0
 
 
-__all__ = ["LibraryEntry", "list_entry", "scan_library"]
+__all__ = ["LibraryEntry", "duration_text", "list_entry", "modes_text", "notable", "scan_library"]

@@ -17,7 +17,7 @@ import viser
 
 from app.live import LiveRuntime
 from app.retrain import RetrainRequest, todays_sessions
-from recorder.labels import LabelsError, load_labels
+from recorder.labels import LabelsError, labels_path, load_labels
 from recorder.model import Mode
 
 
@@ -38,15 +38,34 @@ def sources_text(by_source: dict[str, Any]) -> str:
     return text
 
 
+_LABEL_CACHE: dict[Path, tuple[tuple[int, int] | None, str]] = {}
+
+
 def session_label(path: Path) -> str:
-    """A session's checkbox label: its name, and how many segments review labels exclude."""
+    """A session's checkbox label: its name, and how many segments review labels exclude.
+
+    Asked 5 times a second in the live chair's process, so the labels file is read again only when it
+    changed (a ``stat`` otherwise).
+    """
     try:
-        excluded = len(load_labels(path).excluded)
-    except LabelsError:
-        return f"{path.name} · labels unreadable (training it fails)"
-    if not excluded:
-        return path.name
-    return f"{path.name} · {excluded} excluded segment{'s' if excluded > 1 else ''}"
+        info = labels_path(path).stat()
+        version: tuple[int, int] | None = (info.st_mtime_ns, info.st_size)
+    except OSError:
+        version = None
+    cached = _LABEL_CACHE.get(path)
+    if cached is not None and cached[0] == version:
+        return cached[1]
+    text = path.name
+    if version is not None:
+        try:
+            excluded = len(load_labels(path).excluded)
+        except LabelsError:
+            text = f"{path.name} · labels unreadable (training it fails)"
+        else:
+            if excluded:
+                text = f"{path.name} · {excluded} excluded segment{'s' if excluded > 1 else ''}"
+    _LABEL_CACHE[path] = (version, text)
+    return text
 
 
 def current_test_mse(runtime: LiveRuntime) -> float | None:

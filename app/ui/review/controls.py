@@ -7,8 +7,8 @@ from typing import Any
 
 import viser
 
+from app.review.library import duration_text
 from app.review.session import ReviewSession
-from app.ui.review.library_panel import duration_text
 from app.ui.review.player import SPEEDS, Player
 from app.ui.status import flag_names
 from recorder.model import TICK_RATE_HZ, Mode, TickFlag

@@ -64,12 +64,17 @@ class ExchangePanel:
         if review is None or client is None:
             return
         stem = Path(review.path).stem
-        if kind == "mcap":
-            files = {Path(review.path).name: Path(review.path).read_bytes()}
-        elif kind == "csv":
-            files = {f"{stem}.csv": ticks_csv(review.arrays, review.labels)}
-        else:
-            files = figures_png(review)
+        self.download_message.content = "Preparing…"
+        try:
+            if kind == "mcap":
+                files = {Path(review.path).name: Path(review.path).read_bytes()}
+            elif kind == "csv":
+                files = {f"{stem}.csv": ticks_csv(review.arrays, review.labels)}
+            else:
+                files = figures_png(review)
+        except (OSError, ValueError, RuntimeError) as exc:  # the file went away, a figure failed
+            self.download_message.content = f"**Not sent:** {exc}"
+            return
         for name, content in files.items():
             client.send_file_download(name, content, save_immediately=True)
         self.download_message.content = "Sent " + ", ".join(f"`{n}`" for n in files) + "."

@@ -13,8 +13,8 @@ from collections.abc import Callable
 
 import viser
 
+from app.review.library import duration_text
 from app.review.session import ReviewSession
-from app.ui.review.library_panel import duration_text
 from recorder.labels import LABEL_KINDS, LabelsError, Segment, SessionLabels, load_labels, save_labels
 from trainer.dataset import LABEL_REASON, DatasetConfig, session_data
 from trainer.errors import DatasetError

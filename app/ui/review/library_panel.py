@@ -12,42 +12,16 @@ from pathlib import Path
 import viser
 
 from app.recording import free_path
-from app.review.library import LibraryEntry, scan_library
+from app.review.library import LibraryEntry, duration_text, modes_text, notable, scan_library
 from recorder.labels import labels_path
 
 log = logging.getLogger(__name__)
 
 _NONE = "–"
-_SHORT = {"manual": "man", "shadow": "sha", "autonomous": "aut", "baseline": "base"}
-
-
-def duration_text(seconds: float) -> str:
-    minutes, rest = divmod(round(max(seconds, 0.0), 1), 60.0)
-    return f"{int(minutes)}:{rest:04.1f}"
-
-
-def modes_text(entry: LibraryEntry) -> str:
-    return " ".join(f"{_SHORT.get(m, m)} {100 * share:.0f}%" for m, share in entry.modes.items()) or "–"
 
 
 def _cell(text: str) -> str:
     return text.replace("|", "\\|").replace("\n", " ")
-
-
-def _count(n: int, word: str) -> str:
-    return f"{n} {word}{'' if n == 1 else 's'}"
-
-
-def notable(entry: LibraryEntry) -> str:
-    """Takeovers, e-stops and review labels, only those there are (a clean session says nothing)."""
-    parts = []
-    if takeovers := entry.events.get("takeover", 0):
-        parts.append(_count(takeovers, "takeover"))
-    if estops := entry.events.get("estop", 0):
-        parts.append(_count(estops, "e-stop"))
-    for kind, n in entry.labels.items():
-        parts.append(f"{n} {kind}" if kind != "exclude" else f"{n} excluded")
-    return ", ".join(parts)
 
 
 def library_markdown(entries: Sequence[LibraryEntry]) -> str:
@@ -96,6 +70,8 @@ class LibraryPanel:
         self.entries: list[LibraryEntry] = []
         self._by_option: dict[str, LibraryEntry] = {}
         self._lock = threading.Lock()
+        self.on_rescan: Callable[[], None] | None = None
+        """Called after every rescan (the compare list follows the library)."""
         gui = server.gui
         with gui.add_folder("Library"):
             self.table = gui.add_markdown("")
@@ -129,6 +105,8 @@ class LibraryPanel:
         match = next((o for o, e in self._by_option.items() if e.path == wanted), None)
         self.choice.value = match or options[0]  # type: ignore[misc]
         self._show_details()
+        if self.on_rescan is not None:
+            self.on_rescan()
 
     @property
     def selected(self) -> LibraryEntry | None:
@@ -186,4 +164,4 @@ class LibraryPanel:
         self.rescan(select=str(target))
 
 
-__all__ = ["LibraryPanel", "duration_text", "entry_details", "library_markdown"]
+__all__ = ["LibraryPanel", "entry_details", "library_markdown"]

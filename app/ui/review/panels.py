@@ -8,8 +8,8 @@ from typing import Any
 
 import viser
 
+from app.review.library import duration_text
 from app.review.session import ReviewSession
-from app.ui.review.library_panel import duration_text
 
 MAX_EVENT_BUTTONS = 200
 """More events than this are summarised; the plots still mark every one."""

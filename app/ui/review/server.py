@@ -67,6 +67,7 @@ class ReviewUI:
         self.metrics = MetricsPanel(server)
         self.labels = LabelsPanel(server, self.playhead_s, self.player.seek_row, self._labels_changed)
         self.exchange = ExchangePanel(server, lambda: self.library.entries)
+        self.library.on_rescan = self.exchange.refresh_others
         self.plots_panel = server.gui.add_panel()
         with self.plots_panel.add_tab("Plots"):
             server.gui.add_html(PLOTS_FRAME)
@@ -145,7 +146,7 @@ class ReviewUI:
             return {"type": "playhead", "t": review.t_of(self.player.row), "playing": self.player.playing}
 
     def _labels_changed(self, review: ReviewSession) -> None:
-        self.plots.broadcast({"type": "labels", "labels": label_bands(review)})
+        self.plots.broadcast({"type": "labels", "id": review.path, "labels": label_bands(review)})
         self.library.rescan(select=review.path)
 
     def _render(self, row: int) -> None:
