@@ -13,8 +13,9 @@ import pytest
 from app.evaluation.metrics import RunMetrics, run_metrics
 from app.evaluation.shadow import ShadowTracker
 from app.review.compare import compare_markdown, compare_metrics
+from app.review.derive import dead_reckon
 from app.review.export import CSV_COLUMNS, figures_png, ticks_csv
-from app.review.session import PANELS, dead_reckon, open_review
+from app.review.session import PANELS, open_review
 from app.sim.geometry import chair_to_world, estimate_leader
 from app.simulate import SimulateConfig, run_simulation
 from recorder.labels import Segment, save_labels

@@ -90,7 +90,6 @@ class PlotsChannel:
         self._clients: set[ServerConnection] = set()
         self._busy: set[ServerConnection] = set()
         self._loop: asyncio.AbstractEventLoop | None = None
-        self.seeks = 0
 
     def site(self) -> Site:
         """The review's part of the gateway: the plot page, its frame hop and this socket."""
@@ -140,7 +139,6 @@ class PlotsChannel:
             except (KeyError, TypeError, ValueError):
                 return {"type": "error", "message": "seek needs t (seconds)"}
             if math.isfinite(t) and review is not None:
-                self.seeks += 1
                 self._seek(t)
             return None
         return {"type": "error", "message": f"unknown message type {kind!r}"}
