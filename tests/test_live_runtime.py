@@ -56,9 +56,10 @@ def test_state_keeps_the_last_ten_seconds_in_order() -> None:
 
 def test_state_dead_reckons_without_ground_truth_and_follows_truth_with_it() -> None:
     state = LiveState()
-    for i in range(50):  # 1 s at 0.5 m/s straight ahead
+    for i in range(51):  # 1 s at 0.5 m/s straight ahead
         state.on_tick(_tick(i, v=0.5))
-    assert state.chair_pose.x == pytest.approx(0.5 * 50 * TICK_PERIOD_S, rel=1e-6)  # 50 ticks of 20 ms
+    # Each tick's command drives the 20 ms until the next tick: 51 ticks span 50 intervals.
+    assert state.chair_pose.x == pytest.approx(0.5 * 50 * TICK_PERIOD_S, rel=1e-6)
     truth = LiveState()
     for i in range(10):
         truth.on_tick(_tick(i, truth=True))
