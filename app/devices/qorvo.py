@@ -21,6 +21,7 @@ from __future__ import annotations
 import json
 import math
 import re
+from collections.abc import Sequence
 
 from app.devices.lines import LineBuffer
 from app.devices.measurement import ParserStats, RadioMeasurement
@@ -33,7 +34,7 @@ _FIELD = re.compile(r"\s*([A-Za-z_]+(?:\[[A-Za-z]+\])?)\s*=\s*(\"[^\"]*\"|[^,]+)
 _JS_PREFIX = re.compile(r"^JS[0-9A-Fa-f]{4}")
 
 
-def session_info_line(sequence: int, results: list[tuple[str, float | None, float | None]]) -> str:
+def session_info_line(sequence: int, results: Sequence[tuple[str, float | None, float | None]]) -> str:
     """One notification as the CLI firmware prints it: ``(mac, distance m or None, azimuth °)`` each."""
     parts = []
     for mac, distance, azimuth in results:
@@ -48,7 +49,7 @@ def session_info_line(sequence: int, results: list[tuple[str, float | None, floa
     return head + f"n_measurements={len(results)}\n " + ";\n ".join(parts) + "}"
 
 
-def json_line(block: int, results: list[tuple[str, float | None, float | None]]) -> str:
+def json_line(block: int, results: Sequence[tuple[str, float | None, float | None]]) -> str:
     """One round in the older compact JSON."""
     items: list[dict[str, object]] = []
     for mac, distance, azimuth in results:
