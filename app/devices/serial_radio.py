@@ -1,0 +1,105 @@
+"""One UWB radio on a serial port: a reader thread, the format's parser, the latest measurement.
+
+The thread opens the port, reads whatever arrives, and keeps the newest measurement (of the
+configured tag, when the radio reports several), stamped with the host's receive time. When the port
+fails (unplugged, the device reset) it closes it and tries again every ``reconnect_s``, forever: the
+loop meanwhile sees the reading age, marks the radio stale and the safety layer stops the chair
+(``docs/architecture.md``, Safety). Nothing here blocks the loop: ``latest()`` takes a lock for a
+pointer copy.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from dataclasses import dataclass, replace
+
+import serial
+
+from app.devices.formats import RadioFormat
+from app.devices.measurement import ParserStats, RadioMeasurement
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class RadioPortConfig:
+    """Where one radio is and how to read it (``docs/hardware.md``)."""
+
+    port: str
+    format: RadioFormat
+    baud: int | None = None
+    """``None``: the format's default (921600 for Nooploop, 115200 for Qorvo and Decawave)."""
+    tag: str = ""
+    """Only measurements of this tag id ("" takes any; the first one each frame otherwise)."""
+    aoa_sign: float = 1.0
+    """-1 for a radio mounted so that its angles come out mirrored (upside down)."""
+    reconnect_s: float = 0.5
+
+
+class SerialRadio:
+    def __init__(self, config: RadioPortConfig) -> None:
+        self.config = config
+        self.parser = config.format.parser()
+        self._latest: RadioMeasurement | None = None
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.connected = threading.Event()
+        self.connects = 0
+        """How many times the port was opened (1 + reconnections)."""
+        self.last_error = ""
+
+    @property
+    def stats(self) -> ParserStats:
+        return self.parser.stats
+
+    def latest(self) -> RadioMeasurement | None:
+        with self._lock:
+            return self._latest
+
+    def start(self) -> None:
+        name = f"followme-radio-{self.config.port.rsplit('/', 1)[-1]}"
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+        self._thread.start()
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+
+    def _run(self) -> None:
+        config = self.config
+        while not self._stop.is_set():
+            try:
+                with serial.Serial(config.port, config.baud or config.format.baud, timeout=0.05) as port:
+                    self.connects += 1
+                    self.connected.set()
+                    log.info("radio on %s connected", config.port)
+                    self._read(port)
+            except (serial.SerialException, OSError, ValueError) as exc:
+                self.last_error = str(exc)
+            self.connected.clear()
+            if not self._stop.is_set():
+                self._stop.wait(config.reconnect_s)
+
+    def _read(self, port: serial.Serial) -> None:
+        config = self.config
+        while not self._stop.is_set():
+            data = port.read(max(1, min(port.in_waiting, 4096)))
+            if not data:
+                continue
+            received = time.time_ns()
+            for found in self.parser.feed(data, received):
+                if config.tag and found.tag != config.tag:
+                    continue
+                kept = found
+                if config.aoa_sign != 1.0 and math.isfinite(found.aoa_rad):
+                    kept = replace(found, aoa_rad=config.aoa_sign * found.aoa_rad)
+                with self._lock:
+                    self._latest = kept
+
+
+__all__ = ["RadioPortConfig", "SerialRadio"]

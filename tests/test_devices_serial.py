@@ -1,0 +1,103 @@
+"""The serial radio drivers against emulated devices on real pseudo-terminals: measurements arrive
+with their receive time; pulling the plug makes the radios stale and the chair stop; the driver
+reconnects by itself when the port comes back."""
+
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from app.clock import RealTimeClock
+from app.controllers.baseline import BaselineController
+from app.devices.emulate import RadioEmulator
+from app.devices.formats import FORMATS, radio_format
+from app.devices.serial_radio import RadioPortConfig
+from app.devices.uwb_source import SerialUwbSource
+from app.loop import ControlLoop
+from recorder.model import Command, Mode, Tick, TickFlag
+from tests.live_helpers import wait_until
+
+pytestmark = pytest.mark.slow
+
+
+class RecordingBase:
+    """Keeps what the loop told the actuator, and drives the emulated world's chair with it."""
+
+    def __init__(self, emulator: RadioEmulator) -> None:
+        self.emulator = emulator
+        self.commands: list[Command] = []
+
+    def apply(self, command: Command, now_s: float) -> None:
+        self.commands.append(command)
+        self.emulator.command(command)
+
+    def close(self) -> None:
+        return None
+
+
+def _ports(tmp_path: Path, name: str) -> tuple[RadioPortConfig, RadioPortConfig]:
+    device = radio_format(name)
+    return tuple(  # type: ignore[return-value]
+        RadioPortConfig(str(tmp_path / f"uwb{k}"), device, reconnect_s=0.1) for k in (1, 2)
+    )
+
+
+@pytest.mark.parametrize("name", sorted(FORMATS))
+def test_each_format_arrives_over_a_real_serial_port(tmp_path: Path, name: str) -> None:
+    emulator = RadioEmulator(radio_format(name), [tmp_path / "uwb1", tmp_path / "uwb2"])
+    emulator.start()
+    source = SerialUwbSource(_ports(tmp_path, name))
+    try:
+        assert wait_until(lambda: all(r.stats.good >= 20 for r in source.radios), 5.0)
+        observation = source.read(0.0)
+        for reading in observation.radios:
+            assert reading.range_valid and reading.age_s < 0.1
+            assert 1.0 < reading.range_m < 4.0  # the leader starts about 2 m ahead
+            assert reading.aoa_valid == radio_format(name).has_angle
+        truth = emulator.world.leader_distance()
+        assert abs(observation.radios[0].range_m - truth) < 0.6
+        assert all(r.stats.bad == 0 for r in source.radios)
+    finally:
+        source.close()
+        emulator.close()
+
+
+def test_unplugging_makes_the_radios_stale_stops_the_chair_and_they_come_back(tmp_path: Path) -> None:
+    emulator = RadioEmulator(radio_format("nlink"), [tmp_path / "uwb1", tmp_path / "uwb2"])
+    emulator.start()
+    source = SerialUwbSource(_ports(tmp_path, "nlink"))
+    base = RecordingBase(emulator)
+    loop = ControlLoop(
+        clock=RealTimeClock(), uwb=source, base=base, baseline=BaselineController(), mode=Mode.BASELINE
+    )
+    ticks: list[Tick] = []
+    runner = threading.Thread(target=lambda: loop.run(duration_s=6.0, on_tick=ticks.append), daemon=True)
+    try:
+        assert wait_until(lambda: all(r.stats.good >= 10 for r in source.radios), 5.0)
+        runner.start()
+        assert wait_until(lambda: len(ticks) > 50 and ticks[-1].applied.v > 0.05, 5.0)  # the baseline drives
+        for port in emulator.ports:
+            port.unplug()
+        unplugged = time.monotonic()
+        assert wait_until(lambda: not any(r.connected.is_set() for r in source.radios), 2.0)
+        assert wait_until(
+            lambda: bool(ticks[-1].flags & TickFlag.UWB_STOP) and ticks[-1].applied.v == 0.0, 3.0
+        )
+        stopped_after = time.monotonic() - unplugged
+        assert stopped_after < 2.0  # 0.15 s to stale, 0.3 s held, then at most 1.5 m/s² down from 1.2 m/s
+        first_stale = next(k for k, t in enumerate(ticks) if t.flags & TickFlag.STALE_UWB)
+        first_stop = next(k for k, t in enumerate(ticks) if t.flags & TickFlag.UWB_STOP)
+        assert first_stale < first_stop  # stale first (the last command held 0.3 s), then the stop
+        for port in emulator.ports:
+            port.plug()
+        assert wait_until(lambda: all(r.connects >= 2 for r in source.radios), 3.0)  # reconnected
+        assert wait_until(lambda: not ticks[-1].flags & TickFlag.STALE_UWB and ticks[-1].applied.v > 0.0, 3.0)
+    finally:
+        loop.stop()
+        runner.join(timeout=8.0)
+        source.close()
+        emulator.close()
+    assert base.commands[-1] == Command(0.0, 0.0)  # the run ended with the chair told to stop
