@@ -12,7 +12,7 @@ import pytest
 
 from app.clock import RealTimeClock
 from app.controllers.baseline import BaselineController
-from app.devices.emulate import RadioEmulator
+from app.devices.emulate import ChairEmulator
 from app.devices.formats import FORMATS, radio_format
 from app.devices.serial_radio import RadioPortConfig
 from app.devices.uwb_source import SerialUwbSource
@@ -26,7 +26,7 @@ pytestmark = pytest.mark.slow
 class RecordingBase:
     """Keeps what the loop told the actuator, and drives the emulated world's chair with it."""
 
-    def __init__(self, emulator: RadioEmulator) -> None:
+    def __init__(self, emulator: ChairEmulator) -> None:
         self.emulator = emulator
         self.commands: list[Command] = []
 
@@ -47,7 +47,7 @@ def _ports(tmp_path: Path, name: str) -> tuple[RadioPortConfig, RadioPortConfig]
 
 @pytest.mark.parametrize("name", sorted(FORMATS))
 def test_each_format_arrives_over_a_real_serial_port(tmp_path: Path, name: str) -> None:
-    emulator = RadioEmulator(radio_format(name), [tmp_path / "uwb1", tmp_path / "uwb2"])
+    emulator = ChairEmulator(radios=radio_format(name), radio_links=[tmp_path / "uwb1", tmp_path / "uwb2"])
     emulator.start()
     source = SerialUwbSource(_ports(tmp_path, name))
     try:
@@ -66,7 +66,7 @@ def test_each_format_arrives_over_a_real_serial_port(tmp_path: Path, name: str) 
 
 
 def test_unplugging_makes_the_radios_stale_stops_the_chair_and_they_come_back(tmp_path: Path) -> None:
-    emulator = RadioEmulator(radio_format("nlink"), [tmp_path / "uwb1", tmp_path / "uwb2"])
+    emulator = ChairEmulator(radios=radio_format("nlink"), radio_links=[tmp_path / "uwb1", tmp_path / "uwb2"])
     emulator.start()
     source = SerialUwbSource(_ports(tmp_path, "nlink"))
     base = RecordingBase(emulator)
@@ -79,7 +79,7 @@ def test_unplugging_makes_the_radios_stale_stops_the_chair_and_they_come_back(tm
         assert wait_until(lambda: all(r.stats.good >= 10 for r in source.radios), 5.0)
         runner.start()
         assert wait_until(lambda: len(ticks) > 50 and ticks[-1].applied.v > 0.05, 5.0)  # the baseline drives
-        for port in emulator.ports:
+        for port in emulator.radio_ports:
             port.unplug()
         unplugged = time.monotonic()
         assert wait_until(lambda: not any(r.connected.is_set() for r in source.radios), 2.0)
@@ -91,7 +91,7 @@ def test_unplugging_makes_the_radios_stale_stops_the_chair_and_they_come_back(tm
         first_stale = next(k for k, t in enumerate(ticks) if t.flags & TickFlag.STALE_UWB)
         first_stop = next(k for k, t in enumerate(ticks) if t.flags & TickFlag.UWB_STOP)
         assert first_stale < first_stop  # stale first (the last command held 0.3 s), then the stop
-        for port in emulator.ports:
+        for port in emulator.radio_ports:
             port.plug()
         assert wait_until(lambda: all(r.connects >= 2 for r in source.radios), 3.0)  # reconnected
         assert wait_until(lambda: not ticks[-1].flags & TickFlag.STALE_UWB and ticks[-1].applied.v > 0.0, 3.0)

@@ -1,9 +1,16 @@
-"""Emulated radios: the simulator's world, measured by its radio models, sent as a real device would.
+"""Emulated hardware: the simulator's world, behind the serial ports a real chair would have.
 
-:class:`RadioEmulator` runs a :class:`~app.sim.world.SimWorld` on the wall clock and writes each new
-sample of radio 1 and radio 2 to its own pseudo-terminal in the chosen device's format, so the app's
-serial drivers, and the tests, run against real serial I/O (``followme emulate``). The chair in the
-emulated world stands still unless something commands it (:meth:`RadioEmulator.command`).
+:class:`ChairEmulator` runs one :class:`~app.sim.world.SimWorld` on the wall clock and, on
+pseudo-terminals (:class:`~app.devices.pty_link.PtyLink`):
+
+- **radios**: each new sample of radio 1 and radio 2 goes to its own port in the chosen device's
+  format (a lost sample sends nothing), so the app's serial radio drivers read real bytes;
+- **base**: the motor controller of :mod:`app.devices.base_protocol`: ``$FMV`` commands drive the
+  world's chair, each one acknowledged with the wheel speeds the chair really has, and its own
+  timeout stops the chair when commands stop coming; a scripted joystick can be reported.
+
+So the full app (``followme run --config`` on the ports it prints) and the tests run against real
+serial I/O, with the simulator's ground truth to check them (``followme emulate``).
 """
 
 from __future__ import annotations
@@ -13,58 +20,132 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+from app.devices import base_protocol as proto
 from app.devices.formats import RadioFormat
+from app.devices.lines import LineBuffer
+from app.devices.measurement import ParserStats
 from app.devices.pty_link import PtyLink
 from app.sim.world import SimConfig, SimWorld
 from recorder.model import Command
 
 STEP_S = 0.005
-"""How often the emulator looks for new samples (the radios sample at their own rate, ~50 Hz)."""
+"""How often the emulator looks for new samples and commands (the radios sample at ~50 Hz)."""
+BASE_TIMEOUT_S = 0.2
+"""The emulated controller's own timeout: no command for this long and it stops the chair."""
 
 
-class RadioEmulator:
+class ChairEmulator:
     def __init__(
-        self, device: RadioFormat, links: Sequence[str | Path], sim: SimConfig | None = None
+        self,
+        *,
+        radios: RadioFormat | None = None,
+        radio_links: Sequence[str | Path] = (),
+        base_link: str | Path | None = None,
+        sim: SimConfig | None = None,
+        track_m: float = 0.55,
     ) -> None:
-        if len(links) != 2:
+        if radios is not None and len(radio_links) != 2:
             raise ValueError("two radios, two links: radio 1 and radio 2")
-        self.device = device
+        self.device = radios
         self.world = SimWorld(sim or SimConfig())
-        self.ports = (PtyLink(links[0]), PtyLink(links[1]))
+        self.radio_ports = tuple(PtyLink(link) for link in radio_links) if radios is not None else ()
+        self.base_port = PtyLink(base_link) if base_link is not None else None
+        self.track_m = track_m
         self.sent = [0, 0]
+        self.commands = 0
+        """``$FMV`` sentences applied."""
+        self.timeouts = 0
+        """Times the emulated controller stopped the chair because commands stopped."""
+        self.joystick: tuple[float, float] | None = None
+        """Set to report the chair's joystick at ``(x, y)`` (-1..1) 50 times a second."""
+        self.base_stats = ParserStats()
+        self._base_lines = LineBuffer(self.base_stats, max_line=256)
+        self._last_seq: int | None = None
+        self._last_command_s = -1.0
+        self._timed_out = True
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self._last = [0, 0]
+        self._last_sample = [0, 0]
+        self._next_joystick_s = 0.0
 
     def start(self) -> None:
         self._thread = threading.Thread(target=self._run, name="followme-emulator", daemon=True)
         self._thread.start()
 
-    def command(self, command: Command) -> None:
-        with self._lock:
-            self.world.command(command)
-
     def close(self) -> None:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
-        for port in self.ports:
+        for port in (*self.radio_ports, *([self.base_port] if self.base_port else [])):
             port.close()
+
+    def command(self, command: Command) -> None:
+        """Drive the emulated chair directly (a test's stand-in for a base)."""
+        with self._lock:
+            self.world.command(command)
 
     def _run(self) -> None:
         started = time.monotonic()
         while not self._stop.wait(STEP_S):
             now = time.monotonic() - started
             with self._lock:
+                if self.base_port is not None:
+                    self._serve_base(now)
                 observation = self.world.observe(now)
-            for k, (reading, port) in enumerate(zip(observation.radios, self.ports, strict=True)):
-                if not reading.range_valid or reading.stamp_ns == self._last[k]:
+            if self.device is None:
+                continue
+            for k, (reading, port) in enumerate(zip(observation.radios, self.radio_ports, strict=True)):
+                if not reading.range_valid or reading.stamp_ns == self._last_sample[k]:
                     continue  # a lost sample: the device sends nothing
-                self._last[k] = reading.stamp_ns
+                self._last_sample[k] = reading.stamp_ns
                 aoa = reading.aoa_rad if reading.aoa_valid else float("nan")
                 port.write(self.device.encode(self.sent[k], reading.range_m, aoa))
                 self.sent[k] += 1
 
+    def _serve_base(self, now: float) -> None:
+        port = self.base_port
+        assert port is not None
+        if not port.plugged:
+            self._last_command_s = -1.0
+        for line in self._base_lines.feed(port.read()):
+            self._host_sentence(line, now)
+        if not self._timed_out and now - self._last_command_s > BASE_TIMEOUT_S:
+            self.world.command(Command(0.0, 0.0))  # the controller's own timeout
+            self._timed_out = True
+            self.timeouts += 1
+        if self.joystick is not None and now >= self._next_joystick_s:
+            port.write(proto.joystick_sentence(*self.joystick))
+            self._next_joystick_s = now + 0.02
 
-__all__ = ["RadioEmulator"]
+    def _host_sentence(self, line: str, now: float) -> None:
+        port = self.base_port
+        assert port is not None
+        try:
+            found = proto.parse_sentence(line)
+            seq = int(found.fields[0])
+        except (proto.SentenceParseError, ValueError, IndexError):
+            self.base_stats.reject("malformed")
+            return
+        self.base_stats.good += 1
+        self._last_command_s = now
+        if self._timed_out:  # a host (re)appears: tell it who it talks to
+            port.write(proto.sentence("B", proto.PROTOCOL_VERSION, "followme-emulator"))
+        self._timed_out = False
+        if found.kind == "V":
+            if self._last_seq is not None and not proto.newer(seq, self._last_seq):
+                return  # an old command, arrived late: ignored
+            self._last_seq = seq
+            v, omega = (int(f) / 1000.0 for f in found.fields[1:3])
+            self.world.command(Command(v, omega))
+            self.commands += 1
+        elif found.kind != "H":
+            self.base_stats.reject("unexpected")
+            return
+        chair = self.world.chair
+        half = 0.5 * self.track_m * chair.omega
+        status = proto.STATUS_TIMEOUT if self._timed_out else 0
+        port.write(proto.ack_sentence(seq, chair.v - half, chair.v + half, status))
+
+
+__all__ = ["BASE_TIMEOUT_S", "ChairEmulator"]
