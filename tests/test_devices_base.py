@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import random
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -18,6 +19,8 @@ from app.devices.emulate import ChairEmulator
 from app.devices.serial_base import BasePortConfig, ChairJoystick, SerialBase
 from recorder.model import Command, Observation
 from tests.live_helpers import wait_until
+
+Chair = tuple[ChairEmulator, SerialBase]
 
 
 def test_sentences_round_trip_and_a_bad_checksum_is_refused() -> None:
@@ -55,7 +58,7 @@ def test_one_flipped_bit_in_a_sentence_is_always_caught() -> None:
 
 
 @pytest.fixture
-def chair(tmp_path: Path):  # type: ignore[no-untyped-def]
+def chair(tmp_path: Path) -> Iterator[Chair]:
     emulator = ChairEmulator(base_link=tmp_path / "base")
     emulator.start()
     base = SerialBase(BasePortConfig(str(tmp_path / "base"), reconnect_s=0.1))
@@ -73,7 +76,7 @@ def _drive(base: SerialBase, command: Command, seconds: float) -> None:
 
 
 @pytest.mark.slow
-def test_commands_drive_the_chair_and_come_back_as_measured_wheel_speeds(chair) -> None:  # type: ignore[no-untyped-def]
+def test_commands_drive_the_chair_and_come_back_as_measured_wheel_speeds(chair: Chair) -> None:
     emulator, base = chair
     _drive(base, Command(0.6, 0.3), 1.5)
     assert emulator.commands > 50 and emulator.world.chair.v == pytest.approx(0.6, abs=0.05)
@@ -87,7 +90,7 @@ def test_commands_drive_the_chair_and_come_back_as_measured_wheel_speeds(chair) 
 
 
 @pytest.mark.slow
-def test_when_the_host_goes_quiet_the_controller_stops_the_chair_itself(chair) -> None:  # type: ignore[no-untyped-def]
+def test_when_the_host_goes_quiet_the_controller_stops_the_chair_itself(chair: Chair) -> None:
     emulator, base = chair
     _drive(base, Command(0.8, 0.0), 1.0)
     assert emulator.world.chair.v > 0.5
@@ -97,9 +100,10 @@ def test_when_the_host_goes_quiet_the_controller_stops_the_chair_itself(chair) -
 
 
 @pytest.mark.slow
-def test_the_driver_reconnects_after_an_unplug_and_the_chair_timed_out_meanwhile(chair) -> None:  # type: ignore[no-untyped-def]
+def test_the_driver_reconnects_after_an_unplug_and_the_chair_timed_out_meanwhile(chair: Chair) -> None:
     emulator, base = chair
     _drive(base, Command(0.5, 0.0), 0.5)
+    assert emulator.base_port is not None
     emulator.base_port.unplug()
     assert wait_until(lambda: not base.connected.is_set(), 2.0)
     _drive(base, Command(0.5, 0.0), 0.5)  # sent into nothing: counted, never blocking the loop
@@ -112,7 +116,7 @@ def test_the_driver_reconnects_after_an_unplug_and_the_chair_timed_out_meanwhile
 
 
 @pytest.mark.slow
-def test_the_chairs_joystick_is_a_human_command_source(chair) -> None:  # type: ignore[no-untyped-def]
+def test_the_chairs_joystick_is_a_human_command_source(chair: Chair) -> None:
     emulator, base = chair
     joystick = ChairJoystick(base)
     assert joystick.latest(0.0, Observation()) is None
