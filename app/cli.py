@@ -31,6 +31,8 @@ from app.cli_common import (
     positive_float,
     positive_int,
 )
+from app.cli_devices import add_parsers as add_device_parsers
+from app.cli_devices import cmd_emulate
 from app.cli_experiments import add_parsers as add_experiment_parsers
 from app.cli_experiments import cmd_dagger, cmd_evaluate, cmd_shadow, cmd_table1, cmd_table2
 from app.cli_live import add_parsers as add_live_parsers
@@ -50,6 +52,7 @@ def _build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     add_live_parsers(sub)
     add_review_parsers(sub)
+    add_device_parsers(sub)
 
     sim = sub.add_parser(
         "simulate",
@@ -257,6 +260,7 @@ _COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
     "run": cmd_live,
     "review": cmd_review,
     "compare": cmd_compare,
+    "emulate": cmd_emulate,
 }
 
 

@@ -52,12 +52,21 @@ def add_parsers(sub: Any) -> None:
     run = sub.add_parser(
         "run",
         help="serve the live UI over real or simulated radios and base",
-        description="Serve the live UI with the given radios and base. --uwb sim --base none runs the "
-        "UI and recording with no chair attached.",
+        description="Serve the live UI with the given radios and base. --config FILE names the chair's "
+        "serial radios and motor controller (docs/hardware.md); --uwb sim --base none runs the UI and "
+        "recording with no chair attached.",
     )
     _common(run)
-    run.add_argument("--uwb", default="sim", help="sim (serial radio drivers are not in this build)")
-    run.add_argument("--base", default="sim", help="sim or none")
+    run.add_argument(
+        "--config",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="the chair's hardware (TOML: radio ports, formats and mounts, the motor controller); "
+        "implies --uwb serial and, with a [base] table, --base serial",
+    )
+    run.add_argument("--uwb", default=None, help="sim or serial (default: serial with --config, else sim)")
+    run.add_argument("--base", default=None, help="sim, serial or none (default: from --config, else sim)")
     run.add_argument(
         "--duration",
         type=positive_float,
@@ -67,14 +76,32 @@ def add_parsers(sub: Any) -> None:
     )
 
 
+def _ports(args: argparse.Namespace, hardware: Path | None) -> tuple[str, str]:
+    """``--uwb`` and ``--base`` as given, or what the hardware file implies."""
+    uwb, base = getattr(args, "uwb", None), getattr(args, "base", None)
+    if hardware is None:
+        return uwb or "sim", base or "sim"
+    if base is None:
+        from app.devices.config import HardwareConfigError, load_hardware_config
+
+        try:
+            base = "serial" if load_hardware_config(hardware).base is not None else "none"
+        except HardwareConfigError as exc:
+            raise BadInputError(str(exc)) from None
+    return uwb or "serial", base
+
+
 def cmd_live(args: argparse.Namespace) -> int:
     from app.live import LiveConfig, LiveRuntime
     from app.ui.server import LiveUI, UiConfig
 
+    hardware = getattr(args, "config", None)
+    uwb, base = _ports(args, hardware)
     try:
         config = LiveConfig(
-            uwb=getattr(args, "uwb", "sim"),
-            base=getattr(args, "base", "sim"),
+            uwb=uwb,
+            base=base,
+            hardware=hardware,
             scenario=args.scenario,
             seed=args.seed,
             sessions=args.sessions,
@@ -86,7 +113,7 @@ def cmd_live(args: argparse.Namespace) -> int:
         raise BadInputError(str(exc)) from None
     try:
         runtime = LiveRuntime(config)
-    except ValueError as exc:  # a bad scenario
+    except ValueError as exc:  # a bad scenario, a bad hardware file
         raise BadInputError(str(exc)) from None
     ui = LiveUI(runtime, UiConfig(host=args.host, port=args.port, token=args.token))
     try:

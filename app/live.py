@@ -36,9 +36,11 @@ from pathlib import Path
 from app.clock import Clock, RealTimeClock
 from app.controllers.base import Controller
 from app.controllers.baseline import BaselineConfig, BaselineController
+from app.devices.hardware import Hardware
 from app.evaluation.shadow import ShadowTracker, TimedController
 from app.loop import ControlLoop, LoopStats, TickSink
-from app.ports import Base
+from app.operators import FirstOf
+from app.ports import Base, HumanSource, UwbSource
 from app.recording import RecordingControl, free_path, timestamped_stem
 from app.replay_buffer import TickRing
 from app.retrain import PolicyRegistry, RetrainJob, RetrainRequest, RetrainStatus
@@ -94,9 +96,12 @@ class LiveConfig:
     """What ``followme demo`` / ``followme run`` drive: radios, base, and where sessions go."""
 
     uwb: str = "sim"
-    """``sim``: the simulator's radios (serial radios: issue 8's drivers)."""
+    """``sim``: the simulator's radios; ``serial``: the radios of the ``hardware`` file."""
     base: str = "sim"
-    """``sim`` (the simulated chair; needs ``uwb=sim``) or ``none`` (commands go nowhere)."""
+    """``sim`` (the simulated chair; needs ``uwb=sim``), ``serial`` (the motor controller of the
+    ``hardware`` file) or ``none`` (commands go nowhere)."""
+    hardware: Path | None = None
+    """The chair's hardware file (``app.devices.config``): serial ports, formats, mounts."""
     scenario: str = "random"
     seed: int = 0
     duration_s: float = 3600.0
@@ -115,15 +120,15 @@ class LiveConfig:
     operator (:mod:`app.sim.operator`) drives when nobody holds the deadman, and supervises policies."""
 
     def __post_init__(self) -> None:
-        if self.uwb != "sim":
+        if self.uwb not in ("sim", "serial"):
+            raise ValueError(f"--uwb {self.uwb!r}: expected 'sim' or 'serial' (the radios of --config FILE)")
+        if self.base not in ("sim", "serial", "none"):
+            raise ValueError(f"--base {self.base!r}: expected 'sim', 'serial' (from --config FILE) or 'none'")
+        if "serial" in (self.uwb, self.base) and self.hardware is None:
+            raise ValueError("serial radios or base need the hardware file: --config FILE (docs/hardware.md)")
+        if self.base == "sim" and self.uwb != "sim":
             raise ValueError(
-                f"--uwb {self.uwb!r}: only the simulator's radios ('sim') are available in this build; "
-                "serial radio drivers (nlink, qorvo, dwm1001) are not part of it yet"
-            )
-        if self.base not in ("sim", "none"):
-            raise ValueError(
-                f"--base {self.base!r}: expected 'sim' or 'none' "
-                "(serial base drivers are not part of this build)"
+                "--base sim is the simulated chair, measured by the simulated radios: use --uwb sim"
             )
         if not self.duration_s > 0:
             raise ValueError(f"duration must be > 0 s, got {self.duration_s}")
@@ -141,7 +146,17 @@ class LiveRuntime:
         self.sim_config = SimConfig(scenario=config.scenario, seed=config.seed, duration_s=config.duration_s)
         self.world = SimWorld(self.sim_config)
         self.mounts: tuple[RadioMount, RadioMount] = self.sim_config.radios
+        self.hardware = None
+        if config.hardware is not None:
+            self.hardware = Hardware.open(
+                config.hardware, radios=config.uwb == "serial", base=config.base == "serial"
+            )
+        uwb: UwbSource = SimUwbSource(self.world)
         base: Base = SimBase(self.world) if config.base == "sim" else NullBase()
+        if self.hardware is not None:
+            self.mounts = self.hardware.config.mounts
+            uwb = self.hardware.uwb or uwb
+            base = self.hardware.base or base
         self.shadow = ShadowTracker()
         """Shadow figures since the policy was loaded (what the UI shows), with its step latency."""
         self.policy_dir: Path | None = None
@@ -157,20 +172,23 @@ class LiveRuntime:
         policy: Controller | None = None
         if config.policy is not None:
             policy = TimedController(self._load(config.policy), self.shadow)
+        human: HumanSource = self.hub
+        if self.supervisor is not None:
+            human = SimulatedOperator(
+                self.hub, self.supervisor, lambda: self.loop.mode, lambda: self.loop.arbiter.takeover
+            )
+        elif self.hardware is not None and self.hardware.joystick is not None:
+            human = FirstOf(
+                self.hub, self.hardware.joystick
+            )  # a browser operator first, else the chair's stick
         self.loop = ControlLoop(
             clock=clock or RealTimeClock(),
-            uwb=SimUwbSource(self.world),
+            uwb=uwb,
             base=base,
-            human=(
-                self.hub
-                if self.supervisor is None
-                else SimulatedOperator(
-                    self.hub, self.supervisor, lambda: self.loop.mode, lambda: self.loop.arbiter.takeover
-                )
-            ),
+            human=human,
             policy=policy,
             baseline=BaselineController(config.baseline),
-            ground_truth=self.world,
+            ground_truth=self.world if config.uwb == "sim" else None,
             safety=SafetyLayer(config.safety),
             mode=Mode.MANUAL,
         )
@@ -223,6 +241,8 @@ class LiveRuntime:
         self.loop.stop()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
+        if self.hardware is not None:
+            self.hardware.close()
         sys.setswitchinterval(self._previous_switch)
 
     # -- actions for the UI -------------------------------------------------------------------------
@@ -313,15 +333,19 @@ class LiveRuntime:
     def session_metadata(self) -> dict[str, str]:
         """The metadata of a session recorded now (its name and notes are added by the recorder)."""
         cfg = self.config
+        hardware = (
+            {"hardware": json.dumps(self.hardware.config.describe())} if self.hardware is not None else {}
+        )
         return {
             "source": "simulator" if cfg.uwb == "sim" else "radios",
             "scenario": cfg.scenario if cfg.uwb == "sim" else "",
             "seed": str(cfg.seed),
+            **hardware,
             "controller": "browser",
             "mode": self.loop.mode.name.lower(),
             "realtime": "true",
             "radio_mounts": json.dumps([asdict(m) for m in self.mounts]),
-            "sensor_model": json.dumps(asdict(self.sim_config.sensor)),
+            **({"sensor_model": json.dumps(asdict(self.sim_config.sensor))} if cfg.uwb == "sim" else {}),
             "safety": json.dumps(asdict(cfg.safety)),
             "baseline_gains": json.dumps(asdict(cfg.baseline)),
             **({"policy": self.policy_name} if self.policy_name else {}),

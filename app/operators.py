@@ -1,14 +1,15 @@
-"""Human command sources that are not a person at a browser.
+"""Human command sources that are not a person at a browser, and their combination.
 
 :class:`ScriptedOperator` lets any controller play the human: in simulation the synthetic
 demonstrator drives ``manual`` sessions through it, so its commands are recorded as the human's, and
 the loop's watchdog, arbiter and safety layer treat them exactly as they would a person's.
+:class:`FirstOf` puts sources in order of precedence (a browser operator, then the chair's joystick).
 """
 
 from __future__ import annotations
 
 from app.controllers.base import Controller
-from app.ports import HumanInput
+from app.ports import HumanInput, HumanSource
 from recorder.model import Observation
 
 
@@ -22,3 +23,17 @@ class ScriptedOperator:
 
     def latest(self, now_s: float, observation: Observation) -> HumanInput:
         return HumanInput(self.controller.step(observation), now_s, self.source)
+
+
+class FirstOf:
+    """The first of ``sources`` that has a command this tick (each asked in turn)."""
+
+    def __init__(self, *sources: HumanSource) -> None:
+        self.sources = sources
+
+    def latest(self, now_s: float, observation: Observation) -> HumanInput | None:
+        for source in self.sources:
+            found = source.latest(now_s, observation)
+            if found is not None:
+                return found
+        return None

@@ -1,0 +1,207 @@
+"""The chair's hardware, from a TOML file (``followme run --config chair.toml``).
+
+Which port is radio 1 and which radio 2, in what format, where each sits on the chair, and where the
+motor controller is (``docs/hardware.md`` explains how to find the ports and measure the mounts)::
+
+    [radios.1]                       # r1, a1: the radio on the chair's left
+    format = "nlink"                 # nlink | qorvo | dwm1001
+    port = "/dev/serial/by-id/usb-Nooploop_LinkTrack-if00-port0"
+    x = 0.35                         # metres ahead of the drive axle's centre
+    y = 0.25                         # metres to the left of the centre line
+    yaw_deg = 0                      # boresight, degrees to the left of straight ahead
+    # baud = 921600  tag = "1"  aoa_sign = -1   (optional)
+
+    [radios.2]                       # r2, a2: the radio on the right
+    format = "nlink"
+    port = "/dev/serial/by-id/usb-Nooploop_LinkTrack-if01-port0"
+    x = 0.35
+    y = -0.25
+
+    [base]                           # optional: without it, commands go nowhere
+    port = "/dev/ttyACM0"
+    track_m = 0.55                   # between the drive wheels
+    joystick = true                  # the chair's own joystick drives when no browser does
+
+Every problem names the file and the key (:class:`HardwareConfigError`).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - Python 3.10
+    import tomli as tomllib
+
+from app.devices.formats import FORMATS, radio_format
+from app.devices.serial_base import BasePortConfig
+from app.devices.serial_radio import RadioPortConfig
+from app.sim.geometry import RadioMount
+
+_RADIO_KEYS = {"format", "port", "baud", "tag", "aoa_sign", "x", "y", "yaw_deg", "reconnect_s"}
+_BASE_KEYS = {"port", "baud", "track_m", "joystick", "joystick_v_max", "joystick_omega_max", "reconnect_s"}
+
+
+class HardwareConfigError(ValueError):
+    def __init__(self, path: str | os.PathLike[str], cause: str) -> None:
+        self.path = os.fspath(path)
+        self.cause = cause
+        super().__init__(f"{self.path}: {cause}")
+
+
+@dataclass(frozen=True)
+class HardwareConfig:
+    path: str
+    radios: tuple[RadioPortConfig, RadioPortConfig]
+    mounts: tuple[RadioMount, RadioMount]
+    base: BasePortConfig | None = None
+    joystick: bool = False
+
+    def describe(self) -> dict[str, Any]:
+        """For the session's metadata: what recorded it."""
+        return {
+            "radios": [
+                {"format": r.format.name, "port": r.port, "tag": r.tag, "aoa_sign": r.aoa_sign}
+                for r in self.radios
+            ],
+            "base": self.base.port if self.base else None,
+            "joystick": self.joystick,
+        }
+
+
+def load_hardware_config(path: str | os.PathLike[str]) -> HardwareConfig:
+    name = os.fspath(path)
+    try:
+        data = tomllib.loads(Path(name).read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise HardwareConfigError(name, "no such file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise HardwareConfigError(name, f"cannot read it: {exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise HardwareConfigError(name, f"not valid TOML: {exc}") from None
+    radios_table = data.get("radios")
+    if not isinstance(radios_table, dict) or set(radios_table) != {"1", "2"}:
+        raise HardwareConfigError(name, "needs exactly two radio tables, [radios.1] and [radios.2]")
+    radios, mounts = [], []
+    for key in ("1", "2"):
+        radio, mount = _radio(name, f"radios.{key}", radios_table[key])
+        radios.append(radio)
+        mounts.append(mount)
+    base, joystick = None, False
+    if "base" in data:
+        base, joystick = _base(name, data["base"])
+    unknown = set(data) - {"radios", "base"}
+    if unknown:
+        raise HardwareConfigError(
+            name, f"unknown table(s) {', '.join(sorted(unknown))} (expected radios, base)"
+        )
+    return HardwareConfig(name, (radios[0], radios[1]), (mounts[0], mounts[1]), base, joystick)
+
+
+def _radio(path: str, where: str, table: object) -> tuple[RadioPortConfig, RadioMount]:
+    if not isinstance(table, dict):
+        raise HardwareConfigError(path, f"[{where}] must be a table")
+    _known(path, where, table, _RADIO_KEYS)
+    fmt = _get(path, where, table, "format", str)
+    try:
+        device = radio_format(fmt)
+    except ValueError:
+        raise HardwareConfigError(
+            path, f"{where}.format = {fmt!r}: expected one of {', '.join(FORMATS)}"
+        ) from None
+    sign = _number(path, where, table, "aoa_sign", 1.0)
+    if sign not in (1.0, -1.0):
+        raise HardwareConfigError(path, f"{where}.aoa_sign must be 1 or -1, got {sign}")
+    radio = RadioPortConfig(
+        port=_get(path, where, table, "port", str),
+        format=device,
+        baud=int(_number(path, where, table, "baud", float(device.baud))),
+        tag=str(table.get("tag", "")),
+        aoa_sign=sign,
+        reconnect_s=_number(path, where, table, "reconnect_s", 0.5),
+    )
+    mount = RadioMount(
+        _number(path, where, table, "x", None),
+        _number(path, where, table, "y", None),
+        math.radians(_number(path, where, table, "yaw_deg", 0.0)),
+    )
+    return radio, mount
+
+
+def _base(path: str, table: object) -> tuple[BasePortConfig, bool]:
+    if not isinstance(table, dict):
+        raise HardwareConfigError(path, "[base] must be a table")
+    _known(path, "base", table, _BASE_KEYS)
+    joystick = table.get("joystick", False)
+    if not isinstance(joystick, bool):
+        raise HardwareConfigError(path, f"base.joystick must be true or false, got {joystick!r}")
+    config = BasePortConfig(
+        port=_get(path, "base", table, "port", str),
+        baud=int(_number(path, "base", table, "baud", 115200.0)),
+        track_m=_number(path, "base", table, "track_m", 0.55),
+        reconnect_s=_number(path, "base", table, "reconnect_s", 0.5),
+        joystick_v_max=_number(path, "base", table, "joystick_v_max", 0.8),
+        joystick_omega_max=_number(path, "base", table, "joystick_omega_max", 1.0),
+    )
+    if not config.track_m > 0:
+        raise HardwareConfigError(path, f"base.track_m must be > 0, got {config.track_m}")
+    return config, joystick
+
+
+def _known(path: str, where: str, table: dict[str, Any], keys: set[str]) -> None:
+    unknown = set(table) - keys
+    if unknown:
+        raise HardwareConfigError(path, f"[{where}] has unknown key(s) {', '.join(sorted(unknown))}")
+
+
+def _get(path: str, where: str, table: dict[str, Any], key: str, kind: type) -> Any:
+    if key not in table:
+        raise HardwareConfigError(path, f"{where}.{key} is missing")
+    value = table[key]
+    if not isinstance(value, kind) or (kind is str and not value):
+        raise HardwareConfigError(path, f"{where}.{key} must be a non-empty {kind.__name__}, got {value!r}")
+    return value
+
+
+def _number(path: str, where: str, table: dict[str, Any], key: str, default: float | None) -> float:
+    if key not in table:
+        if default is None:
+            raise HardwareConfigError(path, f"{where}.{key} is missing (the radio's mount, in metres)")
+        return default
+    value = table[key]
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise HardwareConfigError(path, f"{where}.{key} must be a number, got {value!r}")
+    return float(value)
+
+
+def config_text(
+    radio_format_name: str, radio_ports: tuple[str, str], base_port: str | None, joystick: bool
+) -> str:
+    """A config for these ports with the simulator's mounts (what ``followme emulate`` writes)."""
+    lines = []
+    for k, (port, y) in enumerate(zip(radio_ports, (0.25, -0.25), strict=True), start=1):
+        lines += [
+            f"[radios.{k}]",
+            f'format = "{radio_format_name}"',
+            f'port = "{port}"',
+            "x = 0.35",
+            f"y = {y}",
+            "",
+        ]
+    if base_port is not None:
+        lines += [
+            "[base]",
+            f'port = "{base_port}"',
+            "track_m = 0.55",
+            f"joystick = {'true' if joystick else 'false'}",
+        ]
+    return "\n".join(lines) + "\n"
+
+
+__all__ = ["HardwareConfig", "HardwareConfigError", "config_text", "load_hardware_config"]
