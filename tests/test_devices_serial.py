@@ -14,7 +14,7 @@ from app.clock import RealTimeClock
 from app.controllers.baseline import BaselineController
 from app.devices.emulate import ChairEmulator
 from app.devices.formats import FORMATS, radio_format
-from app.devices.serial_radio import RadioPortConfig
+from app.devices.serial_radio import RadioPortConfig, SerialRadio
 from app.devices.uwb_source import SerialUwbSource
 from app.loop import ControlLoop
 from recorder.model import Command, Mode, Tick, TickFlag
@@ -101,3 +101,24 @@ def test_unplugging_makes_the_radios_stale_stops_the_chair_and_they_come_back(tm
         source.close()
         emulator.close()
     assert base.commands[-1] == Command(0.0, 0.0)  # the run ended with the chair told to stop
+
+
+def test_init_lines_start_the_devices_output_after_each_connection(tmp_path: Path) -> None:
+    emulator = ChairEmulator(
+        radios=radio_format("dwm1001"), radio_links=[tmp_path / "uwb1", tmp_path / "uwb2"]
+    )
+    config = RadioPortConfig(
+        str(tmp_path / "uwb1"), radio_format("dwm1001"), init=("", "", "lec"), reconnect_s=0.1
+    )
+    radio = SerialRadio(config)
+    radio.start()
+    try:
+        received = b""
+        deadline = time.monotonic() + 3.0
+        while b"lec\r" not in received and time.monotonic() < deadline:
+            received += emulator.radio_ports[0].read()
+            time.sleep(0.05)
+        assert received == b"\r\rlec\r"  # two returns open the DWM1001 shell, lec starts the stream
+    finally:
+        radio.close()
+        emulator.close()

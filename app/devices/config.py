@@ -9,7 +9,7 @@ motor controller is (``docs/hardware.md`` explains how to find the ports and mea
     x = 0.35                         # metres ahead of the drive axle's centre
     y = 0.25                         # metres to the left of the centre line
     yaw_deg = 0                      # boresight, degrees to the left of straight ahead
-    # baud = 921600  tag = "1"  aoa_sign = -1   (optional)
+    # baud = 921600  tag = "1"  aoa_sign = -1  init = ["", "", "lec"]   (optional)
 
     [radios.2]                       # r2, a2: the radio on the right
     format = "nlink"
@@ -44,7 +44,7 @@ from app.devices.serial_base import BasePortConfig
 from app.devices.serial_radio import RadioPortConfig
 from app.sim.geometry import RadioMount
 
-_RADIO_KEYS = {"format", "port", "baud", "tag", "aoa_sign", "x", "y", "yaw_deg", "reconnect_s"}
+_RADIO_KEYS = {"format", "port", "baud", "tag", "aoa_sign", "x", "y", "yaw_deg", "reconnect_s", "init"}
 _BASE_KEYS = {"port", "baud", "track_m", "joystick", "joystick_v_max", "joystick_omega_max", "reconnect_s"}
 
 
@@ -125,6 +125,7 @@ def _radio(path: str, where: str, table: object) -> tuple[RadioPortConfig, Radio
         tag=str(table.get("tag", "")),
         aoa_sign=sign,
         reconnect_s=_number(path, where, table, "reconnect_s", 0.5),
+        init=_lines(path, where, table),
     )
     mount = RadioMount(
         _number(path, where, table, "x", None),
@@ -152,6 +153,13 @@ def _base(path: str, table: object) -> tuple[BasePortConfig, bool]:
     if not config.track_m > 0:
         raise HardwareConfigError(path, f"base.track_m must be > 0, got {config.track_m}")
     return config, joystick
+
+
+def _lines(path: str, where: str, table: dict[str, Any]) -> tuple[str, ...]:
+    value = table.get("init", [])
+    if not isinstance(value, list) or not all(isinstance(v, str) and v.isascii() for v in value):
+        raise HardwareConfigError(path, f"{where}.init must be a list of ASCII strings, got {value!r}")
+    return tuple(value)
 
 
 def _known(path: str, where: str, table: dict[str, Any], keys: set[str]) -> None:

@@ -37,6 +37,9 @@ class RadioPortConfig:
     aoa_sign: float = 1.0
     """-1 for a radio mounted so that its angles come out mirrored (upside down)."""
     reconnect_s: float = 0.5
+    init: tuple[str, ...] = ()
+    """Lines sent after each (re)connection, each followed by a carriage return, 0.2 s apart: what starts
+    the output (a DWM1001 needs ``("", "", "lec")``: two returns open its shell, ``lec`` streams)."""
 
 
 class SerialRadio:
@@ -78,6 +81,9 @@ class SerialRadio:
                     self.connects += 1
                     self.connected.set()
                     log.info("radio on %s connected", config.port)
+                    for line in config.init:
+                        port.write(line.encode("ascii") + b"\r")
+                        self._stop.wait(0.2)
                     self._read(port)
             except (serial.SerialException, OSError, ValueError) as exc:
                 self.last_error = str(exc)
