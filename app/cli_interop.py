@@ -1,0 +1,60 @@
+"""``followme import`` (a ROS bag → a session) and ``followme export`` (sessions → other tools)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+from app.cli_common import EXIT_OK, BadInputError, add_json, emit
+
+
+def add_parsers(sub: Any) -> None:
+    imp = sub.add_parser(
+        "import",
+        help="turn a ROS bag (ROS 1 .bag, ROS 2 sqlite3 or MCAP) into a followme session",
+        description="Map a bag's range / angle topics onto the two radios, a Twist or TwistStamped "
+        "topic onto the operator's command and two PoseStamped topics onto ground truth, resampled to "
+        "50 Hz ticks. Without --map the topics are guessed from their types and names, and the guess is "
+        "printed (save it as a map file to change it).",
+    )
+    imp.add_argument("bag", type=Path, metavar="BAG")
+    imp.add_argument("--out", type=Path, required=True, metavar="SESSION.mcap")
+    imp.add_argument("--map", type=Path, default=None, metavar="MAP.yaml", help="which topic is what")
+    imp.add_argument("--name", default="", help="the session's name (default: the output's stem)")
+    imp.add_argument("--overwrite", action="store_true")
+    add_json(imp)
+
+
+def cmd_import(args: argparse.Namespace) -> int:
+    from app.interop.bag_import import BagImportError
+    from app.interop.importer import import_bag
+
+    if args.out.exists() and not args.overwrite:
+        raise BadInputError(f"{args.out} exists; pass --overwrite to replace it")
+    partial = args.out.with_name(args.out.name + ".partial")
+    try:
+        report = import_bag(args.bag, partial, args.map, name=args.name or args.out.stem)
+    except BagImportError as exc:
+        partial.unlink(missing_ok=True)
+        raise BadInputError(str(exc)) from None
+    except BaseException:
+        partial.unlink(missing_ok=True)
+        raise
+    partial.replace(args.out)
+    report.out = str(args.out)
+    if report.guessed:
+        print("no --map given; the topics were guessed as:\n" + report.map_yaml, file=sys.stderr)
+        print("save that as a YAML file and pass --map FILE to change it", file=sys.stderr)
+    offsets = ", ".join(f"{t} {o:+.3f} s" for t, o in report.header_offsets_s.items())
+    text = (
+        f"imported {report.ticks} ticks ({report.duration_s:.2f} s) from {args.bag} into {args.out}\n"
+        + "\n".join(f"  {topic}: {count} messages" for topic, count in report.topics.items())
+        + (f"\n  header stamps moved onto the bag's clock by: {offsets}" if offsets else "")
+    )
+    emit(args, {**report.as_dict(), "map": report.map_yaml}, text)
+    return EXIT_OK
+
+
+__all__ = ["add_parsers", "cmd_import"]

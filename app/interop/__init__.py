@@ -1,0 +1,1 @@
+"""Meeting other tools: ROS bags in (import), datasets out (export)."""
