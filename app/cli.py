@@ -36,7 +36,7 @@ from app.cli_devices import cmd_emulate
 from app.cli_experiments import add_parsers as add_experiment_parsers
 from app.cli_experiments import cmd_dagger, cmd_evaluate, cmd_shadow, cmd_table1, cmd_table2
 from app.cli_interop import add_parsers as add_interop_parsers
-from app.cli_interop import cmd_import
+from app.cli_interop import cmd_export, cmd_import
 from app.cli_live import add_parsers as add_live_parsers
 from app.cli_live import cmd_live
 from app.cli_review import add_parsers as add_review_parsers
@@ -265,6 +265,7 @@ _COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
     "compare": cmd_compare,
     "emulate": cmd_emulate,
     "import": cmd_import,
+    "export": cmd_export,
 }
 
 

@@ -25,6 +25,33 @@ def add_parsers(sub: Any) -> None:
     imp.add_argument("--name", default="", help="the session's name (default: the output's stem)")
     imp.add_argument("--overwrite", action="store_true")
     add_json(imp)
+    exp = sub.add_parser(
+        "export",
+        help="sessions out: a LeRobot-style dataset, rosbag2 directories or CSV files",
+        description="Write sessions for other tools: --format lerobot (parquet + meta, one episode per "
+        "session, observation.state = r1, a1, r2, a2 and action = v, omega per tick), rosbag2 (one "
+        "directory per session, rosbags' Writer, MCAP storage) or csv (one file per session).",
+    )
+    exp.add_argument("sessions", nargs="+", type=Path, metavar="SESSION.mcap")
+    exp.add_argument("--format", required=True, choices=("lerobot", "rosbag2", "csv"))
+    exp.add_argument("--out", type=Path, required=True, metavar="PATH", help="a new (or empty) folder")
+    add_json(exp)
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    from app.interop.export import export
+
+    missing = [str(s) for s in args.sessions if not s.is_file()]
+    if missing:
+        raise BadInputError(f"no such session file: {', '.join(missing)}")
+    try:
+        report = export(args.sessions, args.format, args.out)
+    except FileExistsError as exc:
+        raise BadInputError(str(exc)) from None
+    unit = "messages" if args.format == "rosbag2" else "ticks"
+    text = f"exported {report.sessions} sessions ({report.frames} {unit}) as {args.format} into {args.out}"
+    emit(args, report.as_dict(), text)
+    return EXIT_OK
 
 
 def cmd_import(args: argparse.Namespace) -> int:
@@ -57,4 +84,4 @@ def cmd_import(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-__all__ = ["add_parsers", "cmd_import"]
+__all__ = ["add_parsers", "cmd_export", "cmd_import"]
