@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pyarrow.parquet as pq
@@ -77,7 +78,10 @@ def test_rosbag2_directories_read_back_with_rosbags(sessions: list[Path], tmp_pa
         counts = {c.topic: c.msgcount for c in reader.connections}
         assert counts == {t.name: t.count for t in summary.topics.values() if t.count}
         uwb = [c for c in reader.connections if c.topic == "/uwb/1"]
-        ranges = [reader.deserialize(raw, c.msgtype).range for c, _, raw in reader.messages(connections=uwb)]
+        decoded: list[Any] = [
+            reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages(connections=uwb)
+        ]
+        ranges = [m.range for m in decoded]
     arrays = read_session(sessions[0])
     assert ranges[:200] == pytest.approx(
         np.where(arrays.range_valid[:200, 0], arrays.ranges[:200, 0], np.nan).tolist(), nan_ok=True
