@@ -60,8 +60,46 @@ def status_markdown(runtime: LiveRuntime, state: LiveState) -> str:
         f"**Applied** v {applied.v:+.2f} m/s, ω {applied.omega:+.2f} rad/s",
         "**Safety** " + (", ".join(n.lower().replace("_", " ") for n in flags) if flags else "ok"),
         "**Recording** " + (f"● {rec.elapsed_s:.0f} s, {rec.ticks} ticks" if rec.recording else "off"),
+        *hardware_rows(runtime),
     ]
     return "  \n".join(rows)
+
+
+def hardware_rows(runtime: LiveRuntime) -> list[str]:
+    """The serial devices' health: connection, frames decoded and rejected, the controller's word."""
+    hardware = runtime.hardware
+    if hardware is None:
+        return []
+    rows = []
+    if hardware.uwb is not None:
+        for k, radio in enumerate(hardware.uwb.radios, start=1):
+            stats = radio.stats
+            link = "connected" if radio.connected.is_set() else "**not connected** (retrying)"
+            rows.append(
+                f"**Port {k}** {radio.config.format.name} on `{radio.config.port}`: {link}; "
+                f"{stats.good} frames, {stats.bad} bad, {stats.garbage_bytes} bytes skipped"
+            )
+    if hardware.base is not None:
+        health = hardware.base.health()
+        if not health["connected"]:
+            rows.append(f"**Base** `{hardware.base.config.port}`: **not connected** (retrying)")
+        else:
+            status = health["status"] or 0
+            words = [
+                w for bit, w in ((1, "own timeout"), (2, "e-stop pressed"), (4, "fault")) if status & bit
+            ]
+            v = health["measured_v"]
+            rows.append(
+                f"**Base** {health['firmware'] or 'connected'}: "
+                + (
+                    f"v {v:+.2f} m/s measured, ack {health['ack_p50_ms']:.1f} ms"
+                    if v is not None
+                    else "no ack yet"
+                )
+                + (f"; **{', '.join(words)}**" if words else "")
+                + (f"; {health['dropped']} commands not sent" if health["dropped"] else "")
+            )
+    return rows
 
 
 class StatusPanel:
@@ -75,4 +113,4 @@ class StatusPanel:
         self.text.content = status_markdown(self.runtime, self.state)
 
 
-__all__ = ["SAFETY_FLAGS", "StatusPanel", "flag_names", "status_markdown"]
+__all__ = ["SAFETY_FLAGS", "StatusPanel", "flag_names", "hardware_rows", "status_markdown"]
