@@ -94,7 +94,7 @@ LOG_START = 1_700_000_000_000_000_000
 HEADER_SHIFT = -100_000_000_000  # header stamps 100 s before the log times (another clock)
 
 
-def _messages(store: Any) -> list[tuple[str, str, int, Any]]:
+def _messages(store: Any, stamped_command: bool = False) -> list[tuple[str, str, int, Any]]:
     types = store.types
     header = types["std_msgs/msg/Header"]
     stamp = types["builtin_interfaces/msg/Time"]
@@ -115,8 +115,14 @@ def _messages(store: Any) -> list[tuple[str, str, int, Any]]:
                 header=head(sensor), radiation_type=2, field_of_view=0.0, min_range=0.1, max_range=30.0,
                 range=distance + offset)))  # fmt: skip
         out.append(("/uwb1/aoa_deg", "std_msgs/msg/Float32", t, types["std_msgs/msg/Float32"](data=10.0)))
-        out.append(("/cmd_vel", "geometry_msgs/msg/Twist", t, types["geometry_msgs/msg/Twist"](
-            linear=vector(x=0.5, y=0.0, z=0.0), angular=vector(x=0.0, y=0.0, z=0.2))))  # fmt: skip
+        twist = types["geometry_msgs/msg/Twist"](
+            linear=vector(x=0.5, y=0.0, z=0.0), angular=vector(x=0.0, y=0.0, z=0.2)
+        )
+        if stamped_command:  # TwistStamped: placed by its header like the sensors
+            stamped = types["geometry_msgs/msg/TwistStamped"](header=head(sensor), twist=twist)
+            out.append(("/cmd_vel", "geometry_msgs/msg/TwistStamped", t, stamped))
+        else:
+            out.append(("/cmd_vel", "geometry_msgs/msg/Twist", t, twist))
         level = quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
         for topic, x in (("/chair/pose", 0.01 * k), ("/leader/pose", 0.01 * k + distance)):
             pose = types["geometry_msgs/msg/Pose"](position=point(x=x, y=0.0, z=0.0), orientation=level)
@@ -163,7 +169,7 @@ def _write_bag(kind: str, path: Path) -> Path:
     plugin = StoragePlugin.MCAP if kind == "mcap" else StoragePlugin.SQLITE3
     with Writer2(target, version=8, storage_plugin=plugin) as writer:
         connections = {}
-        for topic, msgtype, t, message in _messages(store):
+        for topic, msgtype, t, message in _messages(store, stamped_command=kind == "sqlite3"):
             if topic not in connections:
                 connections[topic] = writer.add_connection(topic, msgtype, typestore=store)
             writer.write(connections[topic], t, store.serialize_cdr(message, msgtype))
