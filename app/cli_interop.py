@@ -35,6 +35,12 @@ def add_parsers(sub: Any) -> None:
     exp.add_argument("sessions", nargs="+", type=Path, metavar="SESSION.mcap")
     exp.add_argument("--format", required=True, choices=("lerobot", "rosbag2", "csv"))
     exp.add_argument("--out", type=Path, required=True, metavar="PATH", help="a new (or empty) folder")
+    exp.add_argument(
+        "--inputs",
+        choices=("R", "A", "RA"),
+        default="RA",
+        help="lerobot: the input set of is_pair (default RA)",
+    )
     add_json(exp)
 
 
@@ -45,7 +51,7 @@ def cmd_export(args: argparse.Namespace) -> int:
     if missing:
         raise BadInputError(f"no such session file: {', '.join(missing)}")
     try:
-        report = export(args.sessions, args.format, args.out)
+        report = export(args.sessions, args.format, args.out, inputs=args.inputs)
     except FileExistsError as exc:
         raise BadInputError(str(exc)) from None
     unit = "messages" if args.format == "rosbag2" else "ticks"

@@ -81,6 +81,8 @@ def _ports(args: argparse.Namespace, hardware: Path | None) -> tuple[str, str]:
     uwb, base = getattr(args, "uwb", None), getattr(args, "base", None)
     if hardware is None:
         return uwb or "sim", base or "sim"
+    if base is None and uwb == "sim":
+        return "sim", "sim"  # the simulator with the file's mounts ignored: never the real motors
     if base is None:
         from app.devices.config import HardwareConfigError, load_hardware_config
 

@@ -130,6 +130,11 @@ class LiveConfig:
             raise ValueError(
                 "--base sim is the simulated chair, measured by the simulated radios: use --uwb sim"
             )
+        if self.base == "serial" and self.uwb != "serial":
+            raise ValueError(
+                "--base serial drives the real chair: it must follow the real radios (--uwb serial), "
+                "never the simulator's leader"
+            )
         if not self.duration_s > 0:
             raise ValueError(f"duration must be > 0 s, got {self.duration_s}")
         if self.operator not in ("browser", "simulated"):
@@ -154,8 +159,9 @@ class LiveRuntime:
         uwb: UwbSource = SimUwbSource(self.world)
         base: Base = SimBase(self.world) if config.base == "sim" else NullBase()
         if self.hardware is not None:
-            self.mounts = self.hardware.config.mounts
-            uwb = self.hardware.uwb or uwb
+            if self.hardware.uwb is not None:  # the real radios, where the file says they are mounted
+                self.mounts = self.hardware.config.mounts
+                uwb = self.hardware.uwb
             base = self.hardware.base or base
         self.shadow = ShadowTracker()
         """Shadow figures since the policy was loaded (what the UI shows), with its step latency."""
@@ -193,6 +199,8 @@ class LiveRuntime:
             mode=Mode.MANUAL,
         )
         self.loop.stats = LoopStats(lateness_window=LATENESS_WINDOW)
+        if self.hardware is not None and self.hardware.base is not None:
+            self.hardware.base.on_estop = self.estop  # the chair's own button latches ours too
         if self.supervisor is not None:
             self.supervisor.bind(self.loop.request_resume)
         self.recording = RecordingControl(

@@ -26,14 +26,19 @@ class ScriptedOperator:
 
 
 class FirstOf:
-    """The first of ``sources`` that has a command this tick (each asked in turn)."""
+    """The first of ``sources`` with a fresh command this tick (each asked in turn).
 
-    def __init__(self, *sources: HumanSource) -> None:
+    A source whose latest command is older than ``max_age_s`` (the loop's watchdog) is passed over,
+    so a browser whose link froze while holding the deadman does not silence the chair's own stick.
+    """
+
+    def __init__(self, *sources: HumanSource, max_age_s: float = 0.25) -> None:
         self.sources = sources
+        self.max_age_s = max_age_s
 
     def latest(self, now_s: float, observation: Observation) -> HumanInput | None:
         for source in self.sources:
             found = source.latest(now_s, observation)
-            if found is not None:
+            if found is not None and now_s - found.received_s <= self.max_age_s:
                 return found
         return None

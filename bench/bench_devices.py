@@ -29,7 +29,8 @@ RADIOS = 2
 def _frames(name: str, count: int) -> bytes:
     rng = random.Random(1)
     encode = FORMATS[name].encode
-    return b"".join(encode(k, rng.uniform(0.5, 20.0), math.radians(rng.uniform(-60, 60))) for k in range(count))
+    frames = (encode(k, rng.uniform(0.5, 20.0), math.radians(rng.uniform(-60, 60))) for k in range(count))
+    return b"".join(frames)
 
 
 def _parse(name: str, data: bytes) -> tuple[float, int]:
@@ -80,7 +81,7 @@ def main() -> None:
         print(json.dumps({"frames": args.frames, "rows": rows}))
         return
     print(f"\n## Radio parsers ({args.frames:,} frames each, fed in 256-byte reads)\n")
-    print("| format | bytes/frame | frames/s | MB/s | core share, 2 radios × 50 Hz | peer frames/s (no checks) |")
+    print("| format | bytes/frame | frames/s | MB/s | core, 2 radios × 50 Hz | peer frames/s (no checks) |")
     print("|---|---|---|---|---|---|")
     for name, r in rows.items():
         print(

@@ -11,6 +11,7 @@ import math
 import random
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -257,3 +258,40 @@ def test_pure_noise_is_counted_and_memory_stays_bounded(make: Callable[[], objec
     stats = parser.stats  # type: ignore[attr-defined]
     assert stats.good == 0 and (stats.garbage_bytes > 0 or stats.bad > 0)
     assert parser.buffered <= 1 << 16  # type: ignore[attr-defined]
+
+
+def test_hostile_text_is_refused_quickly_and_never_raises() -> None:
+    import time as clock
+
+    parser = QorvoParser()
+    started = clock.perf_counter()
+    assert parser.feed(b"[" * 3000 + b"]" * 3000 + b"\n", 0) == []  # nested too deep for json
+    assert parser.feed(b'{"results":' + b"[" * 5000 + b"\n", 0) == []
+    line = 'SESSION_INFO_NTF: {n_measurements=1 [mac_address=0x0001, status="SUCCESS", ' + "a" * 4000
+    assert parser.feed(line.encode() + b"\n", 0) == []
+    assert clock.perf_counter() - started < 0.2  # linear: no regex that backtracks over a long line
+    assert parser.stats.bad >= 2
+
+
+def test_a_parser_failure_is_survived_by_the_driver(tmp_path: Path) -> None:
+    from app.devices.emulate import ChairEmulator
+    from app.devices.formats import radio_format
+    from app.devices.serial_radio import RadioPortConfig, SerialRadio
+    from tests.live_helpers import wait_until
+
+    emulator = ChairEmulator(radios=radio_format("qorvo"), radio_links=[tmp_path / "uwb1", tmp_path / "uwb2"])
+    radio = SerialRadio(RadioPortConfig(str(tmp_path / "uwb1"), radio_format("qorvo"), reconnect_s=0.1))
+
+    def broken(data: bytes, received_ns: int) -> list[RadioMeasurement]:
+        raise MemoryError("a parser bug")
+
+    radio.parser.feed = broken  # type: ignore[method-assign]
+    emulator.start()
+    radio.start()
+    try:
+        assert wait_until(lambda: radio.stats.reasons.get("parser_error", 0) >= 1, 3.0)
+        assert wait_until(lambda: radio.latest() is not None, 3.0)  # a fresh parser took over
+        assert radio.connected.is_set() and radio._thread is not None and radio._thread.is_alive()
+    finally:
+        radio.close()
+        emulator.close()

@@ -128,3 +128,68 @@ def test_the_chairs_joystick_is_a_human_command_source(chair: Chair) -> None:
     assert 9.9 < found.received_s <= 10.0
     emulator.joystick = (0.01, 0.0)  # inside the dead zone: the hand is off the stick
     assert wait_until(lambda: joystick.latest(0.0, Observation()) is None, 2.0)
+
+
+@pytest.mark.slow
+def test_a_restarted_host_is_obeyed_after_the_timeout_and_told_so(tmp_path: Path) -> None:
+    emulator = ChairEmulator(base_link=tmp_path / "base")
+    emulator.start()
+    first = SerialBase(BasePortConfig(str(tmp_path / "base"), reconnect_s=0.1))
+    try:
+        assert first.connected.wait(3.0)
+        for _ in range(3000):  # the old host's sequence is far ahead of where a new one starts
+            first.apply(Command(0.0, 0.0), 0.0)
+        _drive(first, Command(0.4, 0.0), 0.5)
+    finally:
+        first._stop.set()  # the host dies without a word: no last stop sent
+        first._thread.join(timeout=2.0)
+    time.sleep(0.4)  # the controller's own timeout
+    assert emulator.timeouts == 1 and emulator.world.chair.v < 0.4
+    second = SerialBase(BasePortConfig(str(tmp_path / "base"), reconnect_s=0.1))
+    try:
+        assert second.connected.wait(3.0)
+        before = emulator.commands
+        _drive(second, Command(0.5, 0.0), 1.0)  # its sequence restarts at 1: obeyed all the same
+        assert emulator.commands > before + 30 and emulator.world.chair.v == pytest.approx(0.5, abs=0.05)
+        assert second.firmware.startswith("1,")  # hello again after the timeout
+    finally:
+        second.close()
+        emulator.close()
+
+
+@pytest.mark.slow
+def test_heartbeats_hold_the_chair_and_old_commands_feed_no_watchdog(chair: Chair) -> None:
+    emulator, base = chair
+    _drive(base, Command(0.6, 0.0), 1.0)
+    assert emulator.base_port is not None
+    for _ in range(50):  # heartbeats only: the host is alive and wants the chair still
+        emulator_port = base._port
+        assert emulator_port is not None
+        emulator_port.write(proto.heartbeat_sentence(base._seq))
+        time.sleep(0.02)
+    assert emulator.world.chair.v == pytest.approx(0.0, abs=0.05) and emulator.timeouts == 0
+    stale = proto.command_sentence(base._seq - 10, 0.9, 0.0)  # an old command, arriving late
+    for _ in range(20):
+        base._port.write(stale)  # type: ignore[union-attr]
+        time.sleep(0.02)
+    # Ignored, they did not keep the controller from timing out. (After a timeout any sequence is taken,
+    # as a restarted host's would be, so the first stale one then counts once and it times out again.)
+    assert emulator.timeouts >= 1
+    assert emulator.base_stats.reasons.get("old_sequence", 0) >= 10
+    _drive(base, Command(0.3, 0.0), 0.5)
+    assert base.report is not None and base.report.status == 0  # the timeout was said once, then cleared
+
+
+@pytest.mark.slow
+def test_the_chairs_estop_button_reaches_the_host_and_a_wild_joystick_is_refused(chair: Chair) -> None:
+    emulator, base = chair
+    pressed: list[str] = []
+    base.on_estop = pressed.append
+    _drive(base, Command(0.5, 0.0), 0.5)
+    emulator.estop_pressed = True
+    _drive(base, Command(0.5, 0.0), 0.5)
+    assert pressed == ["the chair's e-stop button"]  # once, on the press
+    assert emulator.world.chair.v == pytest.approx(0.0, abs=0.05)
+    assert base.report is not None and base.report.status & proto.STATUS_ESTOP
+    base._sentence(proto.sentence("J", 3000, 0, 0).decode(), time.monotonic_ns())  # a 12-bit ADC read as 10
+    assert base.stats.reasons.get("joystick_out_of_range") == 1 and base.joystick is None

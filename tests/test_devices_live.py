@@ -142,3 +142,45 @@ def test_the_hardware_file_gives_ports_formats_and_mounts(tmp_path: Path) -> Non
     assert config.radios[0].aoa_sign == -1.0 and config.radios[0].tag == "0x0001"
     assert config.mounts[0].yaw == pytest.approx(np.radians(10)) and config.mounts[1].y == -0.3
     assert config.base is not None and config.base.track_m == 0.6 and config.joystick
+
+
+@pytest.mark.parametrize(
+    ("extra", "problem"),
+    [
+        ("[base]\nport='/dev/b'\njoystick_v_max=-5\n", "joystick_v_max = -5.0 is outside"),
+        ("[base]\nport='/dev/b'\nreconnect_s=0\n", "reconnect_s = 0.0 is outside"),
+        ("[base]\nport='/dev/b'\nbaud=0\n", "not a serial baud rate"),
+    ],
+)
+def test_values_out_of_range_are_refused(tmp_path: Path, extra: str, problem: str) -> None:
+    path = tmp_path / "chair.toml"
+    path.write_text(config_text("nlink", ("/dev/a", "/dev/b"), None, False) + extra)
+    with pytest.raises(HardwareConfigError, match=problem):
+        load_hardware_config(path)
+
+
+def test_the_real_motors_never_follow_the_simulated_leader(tmp_path: Path) -> None:
+    path = tmp_path / "chair.toml"
+    path.write_text(config_text("nlink", ("/dev/a", "/dev/b"), "/dev/c", False))
+    with pytest.raises(ValueError, match="never the simulator's leader"):
+        LiveConfig(uwb="sim", base="serial", hardware=path)
+
+
+def test_a_stale_browser_command_does_not_silence_the_chairs_stick() -> None:
+    from app.operators import FirstOf
+    from app.ports import HumanInput
+    from recorder.model import Command, Observation
+
+    class Fixed:
+        def __init__(self, found: HumanInput | None) -> None:
+            self.found = found
+
+        def latest(self, now_s: float, observation: Observation) -> HumanInput | None:
+            return self.found
+
+    stick = Fixed(HumanInput(Command(0.3, 0.0), 9.99, "chair joystick"))
+    frozen = Fixed(HumanInput(Command(1.0, 0.0), 9.0, "browser"))  # a second old
+    fresh = Fixed(HumanInput(Command(0.1, 0.0), 9.95, "browser"))
+    assert FirstOf(frozen, stick).latest(10.0, Observation()) is stick.found
+    assert FirstOf(fresh, stick).latest(10.0, Observation()) is fresh.found
+    assert FirstOf(frozen, Fixed(None)).latest(10.0, Observation()) is None

@@ -76,7 +76,7 @@ def test_rosbag2_directories_read_back_with_rosbags(sessions: list[Path], tmp_pa
     summary = read_summary(sessions[0])
     with AnyReader([tmp_path / "bags" / "line"]) as reader:  # the followme types come from the bag itself
         counts = {c.topic: c.msgcount for c in reader.connections}
-        assert counts == {t.name: t.count for t in summary.topics.values() if t.count}
+        assert counts == {t.name: t.count for t in summary.topics.values()}  # the empty topics too
         uwb = [c for c in reader.connections if c.topic == "/uwb/1"]
         decoded: list[Any] = [
             reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages(connections=uwb)
@@ -99,7 +99,7 @@ def test_csv_files_and_the_cli(sessions: list[Path], tmp_path: Path) -> None:
         rows = list(csv.DictReader(stream))
     assert len(rows) == len(read_session(sessions[0])) and sum(int(r["excluded"]) for r in rows) == 50
     again = followme("export", str(sessions[0]), "--format", "csv", "--out", str(tmp_path / "csv"), "--json")
-    assert again.returncode == 2 and "not empty" in one_json_object(again.stdout)["error"]
+    assert again.returncode == 2 and "not an empty folder" in one_json_object(again.stdout)["error"]
     missing = followme(
         "export", str(tmp_path / "no.mcap"), "--format", "lerobot", "--out", str(tmp_path / "x"), "--json"
     )
@@ -107,3 +107,33 @@ def test_csv_files_and_the_cli(sessions: list[Path], tmp_path: Path) -> None:
     crashed = write_crashed(sessions[1], tmp_path / "crashed.mcap", fraction=0.7)
     refused = followme("export", str(crashed), "--format", "rosbag2", "--out", str(tmp_path / "b"), "--json")
     assert refused.returncode == 2 and "recover" in one_json_object(refused.stdout)["error"]
+
+
+def test_rosbag2_keeps_the_metadata_and_lerobot_follows_the_input_set(
+    sessions: list[Path], tmp_path: Path
+) -> None:
+    from ruamel.yaml import YAML
+
+    export(sessions[:1], "rosbag2", tmp_path / "bags")
+    info = YAML(typ="safe").load((tmp_path / "bags" / "line" / "metadata.yaml").read_text())
+    custom = info["rosbag2_bagfile_information"]["custom_data"]
+    assert custom["followme.session_name"] == read_session(sessions[0]).metadata["session_name"]
+    export(sessions[:1], "lerobot", tmp_path / "r", inputs="R")
+    frames = pq.read_table(tmp_path / "r" / "data" / "chunk-000" / "episode_000000.parquet").to_pydict()
+    assert sum(frames["is_pair"]) == load_session(sessions[0], DatasetConfig(inputs="R")).report.pairs
+    stats = json.loads((tmp_path / "r" / "meta" / "stats.json").read_text())
+    assert len(stats["observation.state"]["mean"]) == 4 and all(
+        v is not None for v in stats["action"]["mean"]
+    )
+
+
+def test_a_bad_session_stops_the_export_before_anything_is_written(
+    sessions: list[Path], tmp_path: Path
+) -> None:
+    crashed = write_crashed(sessions[1], tmp_path / "crashed.mcap", fraction=0.7)
+    with pytest.raises(Exception, match="recover"):
+        export([sessions[0], crashed], "rosbag2", tmp_path / "out")
+    assert not (tmp_path / "out").exists()
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(FileExistsError, match="not an empty folder"):
+        export(sessions, "csv", tmp_path / "file")

@@ -246,3 +246,25 @@ def test_a_bad_map_is_refused_with_the_reason(tmp_path: Path) -> None:
             load_map(path)
     with pytest.raises(BagImportError, match="no such bag"):
         import_bag(tmp_path / "nothing.bag", tmp_path / "out.mcap")
+
+
+def test_a_wrong_field_or_type_names_the_topic(tmp_path: Path) -> None:
+    bag = _write_bag("mcap", tmp_path)
+    for text, problem in (
+        ("radios:\n  1: {range: /uwb1/range, range_field: distance}\n", "no number at field 'distance'"),
+        ("radios:\n  1: /uwb1/range\nchair_pose: /cmd_vel\n", "must be PoseStamped"),
+        ("radios:\n  1: /uwb1/range\ncommand: /chair/pose\n", "must be Twist or TwistStamped"),
+    ):
+        (tmp_path / "map.yaml").write_text(text)
+        with pytest.raises(BagImportError, match=problem):
+            import_bag(bag, tmp_path / "out.mcap", tmp_path / "map.yaml")
+
+
+def test_an_angle_counts_only_for_the_range_it_was_measured_with(tmp_path: Path) -> None:
+    bag = _write_bag("mcap", tmp_path)
+    (tmp_path / "map.yaml").write_text(MAP)
+    import_bag(bag, tmp_path / "walk.mcap", tmp_path / "map.yaml")
+    arrays = read_session(tmp_path / "walk.mcap")
+    # The last range (at 4.1 s, beyond max_range) has no angle message near it: no angle either.
+    assert not arrays.aoa_valid[-1, 0]
+    assert arrays.aoa_valid[:200, 0].mean() > 0.95

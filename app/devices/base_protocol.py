@@ -61,21 +61,25 @@ class Sentence:
 
 
 class SentenceParseError(ValueError):
-    pass
+    """``reason`` is a short, stable key for the driver's counters."""
+
+    def __init__(self, reason: str) -> None:
+        self.reason = reason
+        super().__init__(reason)
 
 
 def parse_sentence(line: str) -> Sentence:
     """One line (without its line end) → :class:`Sentence`; raises :class:`SentenceParseError`."""
     line = line.strip()
     if not line.startswith("$FM") or "*" not in line:
-        raise SentenceParseError("not a followme base sentence")
+        raise SentenceParseError("not_a_sentence")
     body, _, given = line[1:].rpartition("*")
     if checksum(body) != given:  # upper-case hex, exactly: a flipped case bit is an error too
         raise SentenceParseError("checksum")
     parts = body.split(",")
     kind = parts[0][2:]
     if len(kind) != 1:
-        raise SentenceParseError("unknown sentence")
+        raise SentenceParseError("unknown_sentence")
     return Sentence(kind, tuple(parts[1:]))
 
 

@@ -40,6 +40,7 @@ else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
 from app.devices.formats import FORMATS, radio_format
+from app.devices.port_loop import MIN_RECONNECT_S
 from app.devices.serial_base import BasePortConfig
 from app.devices.serial_radio import RadioPortConfig
 from app.sim.geometry import RadioMount
@@ -121,10 +122,10 @@ def _radio(path: str, where: str, table: object) -> tuple[RadioPortConfig, Radio
     radio = RadioPortConfig(
         port=_get(path, where, table, "port", str),
         format=device,
-        baud=int(_number(path, where, table, "baud", float(device.baud))),
+        baud=_baud(path, where, table, device.baud),
         tag=str(table.get("tag", "")),
         aoa_sign=sign,
-        reconnect_s=_number(path, where, table, "reconnect_s", 0.5),
+        reconnect_s=_within(path, where, table, "reconnect_s", 0.5, low=MIN_RECONNECT_S, high=60.0),
         init=_lines(path, where, table),
     )
     mount = RadioMount(
@@ -144,15 +145,29 @@ def _base(path: str, table: object) -> tuple[BasePortConfig, bool]:
         raise HardwareConfigError(path, f"base.joystick must be true or false, got {joystick!r}")
     config = BasePortConfig(
         port=_get(path, "base", table, "port", str),
-        baud=int(_number(path, "base", table, "baud", 115200.0)),
-        track_m=_number(path, "base", table, "track_m", 0.55),
-        reconnect_s=_number(path, "base", table, "reconnect_s", 0.5),
-        joystick_v_max=_number(path, "base", table, "joystick_v_max", 0.8),
-        joystick_omega_max=_number(path, "base", table, "joystick_omega_max", 1.0),
+        baud=_baud(path, "base", table, 115200),
+        track_m=_within(path, "base", table, "track_m", 0.55, low=0.2, high=2.0),
+        reconnect_s=_within(path, "base", table, "reconnect_s", 0.5, low=MIN_RECONNECT_S, high=60.0),
+        joystick_v_max=_within(path, "base", table, "joystick_v_max", 0.8, low=0.05, high=3.0),
+        joystick_omega_max=_within(path, "base", table, "joystick_omega_max", 1.0, low=0.05, high=5.0),
     )
-    if not config.track_m > 0:
-        raise HardwareConfigError(path, f"base.track_m must be > 0, got {config.track_m}")
     return config, joystick
+
+
+def _within(
+    path: str, where: str, table: dict[str, Any], key: str, default: float, *, low: float, high: float
+) -> float:
+    value = _number(path, where, table, key, default)
+    if not low <= value <= high:
+        raise HardwareConfigError(path, f"{where}.{key} = {value} is outside [{low}, {high}]")
+    return value
+
+
+def _baud(path: str, where: str, table: dict[str, Any], default: int) -> int:
+    value = _number(path, where, table, "baud", float(default))
+    if not value.is_integer() or not 1200 <= value <= 4_000_000:
+        raise HardwareConfigError(path, f"{where}.baud = {value} is not a serial baud rate")
+    return int(value)
 
 
 def _lines(path: str, where: str, table: dict[str, Any]) -> tuple[str, ...]:

@@ -58,11 +58,14 @@ class ChairEmulator:
         """Times the emulated controller stopped the chair because commands stopped."""
         self.joystick: tuple[float, float] | None = None
         """Set to report the chair's joystick at ``(x, y)`` (-1..1) 50 times a second."""
+        self.estop_pressed = False
+        """Set to press the emulated controller's hardware e-stop: the chair stops, acks say so."""
         self.base_stats = ParserStats()
         self._base_lines = LineBuffer(self.base_stats, max_line=256)
         self._last_seq: int | None = None
         self._last_command_s = -1.0
         self._timed_out = True
+        self._timeout_unreported = False
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -113,6 +116,8 @@ class ChairEmulator:
         if not self._timed_out and now - self._last_command_s > BASE_TIMEOUT_S:
             self.world.command(Command(0.0, 0.0))  # the controller's own timeout
             self._timed_out = True
+            self._timeout_unreported = True  # said in the next acknowledgement
+            self._last_seq = None  # a restarted host counts from anywhere
             self.timeouts += 1
         if self.joystick is not None and now >= self._next_joystick_s:
             port.write(proto.joystick_sentence(*self.joystick))
@@ -124,27 +129,32 @@ class ChairEmulator:
         try:
             found = proto.parse_sentence(line)
             seq = int(found.fields[0])
+            if found.kind == "V":
+                v, omega = (int(f) / 1000.0 for f in found.fields[1:3])
+            elif found.kind != "H":
+                raise ValueError("not a host sentence")
         except (proto.SentenceParseError, ValueError, IndexError):
             self.base_stats.reject("malformed")
+            return
+        if found.kind == "V" and self._last_seq is not None and not proto.newer(seq, self._last_seq):
+            self.base_stats.reject("old_sequence")  # late and old: ignored, and it feeds no watchdog
             return
         self.base_stats.good += 1
         self._last_command_s = now
         if self._timed_out:  # a host (re)appears: tell it who it talks to
             port.write(proto.sentence("B", proto.PROTOCOL_VERSION, "followme-emulator"))
         self._timed_out = False
-        if found.kind == "V":
-            if self._last_seq is not None and not proto.newer(seq, self._last_seq):
-                return  # an old command, arrived late: ignored
-            self._last_seq = seq
-            v, omega = (int(f) / 1000.0 for f in found.fields[1:3])
+        self._last_seq = seq
+        if found.kind == "V" and not self.estop_pressed:
             self.world.command(Command(v, omega))
             self.commands += 1
-        elif found.kind != "H":
-            self.base_stats.reject("unexpected")
-            return
+        else:  # a heartbeat (the host wants the chair still), or the e-stop holds it
+            self.world.command(Command(0.0, 0.0))
         chair = self.world.chair
         half = 0.5 * self.track_m * chair.omega
-        status = proto.STATUS_TIMEOUT if self._timed_out else 0
+        status = proto.STATUS_TIMEOUT if self._timeout_unreported else 0
+        status |= proto.STATUS_ESTOP if self.estop_pressed else 0
+        self._timeout_unreported = False
         port.write(proto.ack_sentence(seq, chair.v - half, chair.v + half, status))
 
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import errno
 import os
+import threading
 import tty
 from pathlib import Path
 
@@ -21,6 +22,8 @@ class PtyLink:
         self.link = Path(link)
         self._master: int | None = None
         self._slave: int | None = None
+        self._lock = threading.RLock()
+        """Unplugging from one thread while another writes must not write to a closed (or reused) fd."""
         self.dropped = 0
         """Bytes not written because nobody read them (a device's buffer overflows the same way)."""
         self.plug()
@@ -37,6 +40,10 @@ class PtyLink:
         return self._master
 
     def plug(self) -> None:
+        with self._lock:
+            self._plug()
+
+    def _plug(self) -> None:
         if self._master is not None:
             return
         master, slave = os.openpty()
@@ -50,32 +57,35 @@ class PtyLink:
         os.replace(temporary, self.link)
 
     def unplug(self) -> None:
-        with contextlib.suppress(FileNotFoundError):
-            self.link.unlink()
-        for fd in (self._master, self._slave):
-            if fd is not None:
-                with contextlib.suppress(OSError):
-                    os.close(fd)
-        self._master = self._slave = None
+        with self._lock:
+            with contextlib.suppress(FileNotFoundError):
+                self.link.unlink()
+            for fd in (self._master, self._slave):
+                if fd is not None:
+                    with contextlib.suppress(OSError):
+                        os.close(fd)
+            self._master = self._slave = None
 
     def write(self, data: bytes) -> None:
-        if self._master is None:
-            self.dropped += len(data)
-            return
-        try:
-            written = os.write(self._master, data)
-        except BlockingIOError:
-            written = 0
-        self.dropped += len(data) - written
+        with self._lock:
+            if self._master is None:
+                self.dropped += len(data)
+                return
+            try:
+                written = os.write(self._master, data)
+            except OSError:  # the buffer is full (nobody reads), or the host side hung up
+                written = 0
+            self.dropped += len(data) - written
 
     def read(self, size: int = 4096) -> bytes:
         """What the host sent (empty when nothing is waiting)."""
-        if self._master is None:
-            return b""
-        try:
-            return os.read(self._master, size)
-        except (BlockingIOError, OSError):
-            return b""
+        with self._lock:
+            if self._master is None:
+                return b""
+            try:
+                return os.read(self._master, size)
+            except OSError:
+                return b""
 
     def close(self) -> None:
         self.unplug()

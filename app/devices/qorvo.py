@@ -30,7 +30,8 @@ BAUD = 115200
 NTF_START = "SESSION_INFO_NTF:"
 MAX_RANGE_M = 500.0
 _MEASUREMENT_START = "[mac_address="
-_FIELD = re.compile(r"\s*([A-Za-z_]+(?:\[[A-Za-z]+\])?)\s*=\s*(\"[^\"]*\"|[^,]+)\s*")
+MAX_NOTIFICATION = 2048
+"""Characters of one notification (a round of 8 peers is ~1,000): a longer one is noise."""
 _JS_PREFIX = re.compile(r"^JS[0-9A-Fa-f]{4}")
 
 
@@ -103,7 +104,7 @@ class QorvoParser:
             return []
         text = " ".join(self._notification)
         if "}" not in text:
-            if len(self._notification) > 64:
+            if len(self._notification) > 64 or len(text) > MAX_NOTIFICATION:
                 self.stats.reject("notification_too_long")
                 self._notification = None
             return []
@@ -116,7 +117,7 @@ class QorvoParser:
             return []
         out = []
         for body in _measurement_bodies(text):
-            fields = {k: v.strip().strip('"') for k, v in _FIELD.findall(body)}
+            fields = _fields(body)
             status = fields.get("status")
             if status is None:
                 self.stats.reject("no_status")
@@ -138,7 +139,7 @@ class QorvoParser:
             results = data["results"]
             if not isinstance(results, list):
                 raise TypeError("results is not a list")
-        except (ValueError, KeyError, TypeError):
+        except (ValueError, KeyError, TypeError, RecursionError):  # deep nesting is noise too
             self.stats.reject("malformed_json")
             return []
         out = []
@@ -161,6 +162,16 @@ class QorvoParser:
             out.append(measurement)
         self.stats.good += 1
         return out
+
+
+def _fields(body: str) -> dict[str, str]:
+    """``key=value, key="text", ...`` → a dict (split, not a regex: linear whatever the input)."""
+    fields = {}
+    for part in body.split(","):
+        key, sign, value = part.partition("=")
+        if sign:
+            fields[key.strip()] = value.strip().strip('"')
+    return fields
 
 
 def _measurement_bodies(text: str) -> list[str]:

@@ -16,6 +16,7 @@ import math
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -24,6 +25,7 @@ import serial
 from app.devices import base_protocol as proto
 from app.devices.lines import LineBuffer
 from app.devices.measurement import ParserStats
+from app.devices.port_loop import serve_port
 from app.ports import HumanInput
 from recorder.model import Command, Observation
 
@@ -52,6 +54,7 @@ class BaseReport:
     right_mps: float
     status: int
     received_ns: int
+    """``time.monotonic_ns()`` when it arrived."""
 
     def v(self) -> float:
         return 0.5 * (self.left_mps + self.right_mps)
@@ -72,7 +75,10 @@ class SerialBase:
         self.latencies_ms: deque[float] = deque(maxlen=500)
         self.report: BaseReport | None = None
         self.joystick: tuple[float, float, int, int] | None = None
-        """(x, y, buttons, received_ns) of the latest joystick sentence."""
+        """(x, y, buttons, monotonic receive ns) of the latest joystick sentence."""
+        self.on_estop: Callable[[str], None] | None = None
+        """Called (from the reader thread) when the controller reports its hardware e-stop pressed."""
+        self._estop_seen = False
         self.firmware = ""
         self.dropped = 0
         """Commands not sent (no port, or its buffer full)."""
@@ -96,9 +102,13 @@ class SerialBase:
         if port is None:
             self.dropped += 1
             return
+        sentence = proto.command_sentence(seq, v, omega)
         try:
-            port.write(proto.command_sentence(seq, v, omega))
+            written = port.write(sentence)
         except (serial.SerialException, OSError):  # the reader thread notices and reconnects
+            self.dropped += 1
+            return
+        if written is not None and written < len(sentence):  # a full buffer: the rest is lost
             self.dropped += 1
 
     def close(self) -> None:
@@ -110,7 +120,7 @@ class SerialBase:
 
     def health(self) -> dict[str, Any]:
         report = self.report
-        age = (time.time_ns() - report.received_ns) / 1e9 if report else math.inf
+        age = (time.monotonic_ns() - report.received_ns) / 1e9 if report else math.inf
         latencies = sorted(self.latencies_ms)
         return {
             "connected": self.connected.is_set(),
@@ -128,35 +138,40 @@ class SerialBase:
 
     def _run(self) -> None:
         config = self.config
-        while not self._stop.is_set():
-            try:
-                with serial.Serial(config.port, config.baud, timeout=0.05, write_timeout=0) as port:
-                    with self._lock:
-                        self._port = port
-                    self.connects += 1
-                    self.connected.set()
-                    self._read(port)
-            except (serial.SerialException, OSError, ValueError) as exc:
-                log.debug("base port %s: %s", config.port, exc)
+        serve_port(
+            config.port,
+            config.baud,
+            self._serve,
+            stop=self._stop,
+            connected=self.connected,
+            reconnect_s=config.reconnect_s,
+            write_timeout=0,
+        )
+
+    def _serve(self, port: serial.Serial) -> None:
+        with self._lock:
+            self._port = port
+        self.connects += 1
+        try:
+            while not self._stop.is_set():
+                data = port.read(max(1, min(port.in_waiting, 1024)))
+                if data:
+                    received = time.monotonic_ns()
+                    for line in self._lines.feed(data):
+                        self._sentence(line, received)
+        finally:
             with self._lock:
                 self._port = None
-            self.connected.clear()
-            if not self._stop.is_set():
-                self._stop.wait(config.reconnect_s)
-
-    def _read(self, port: serial.Serial) -> None:
-        while not self._stop.is_set():
-            data = port.read(max(1, min(port.in_waiting, 1024)))
-            if data:
-                received = time.time_ns()
-                for line in self._lines.feed(data):
-                    self._sentence(line, received)
 
     def _sentence(self, line: str, received_ns: int) -> None:
         if not line.strip():
             return
         try:
             found = proto.parse_sentence(line)
+        except proto.SentenceParseError as exc:
+            self.stats.reject(exc.reason)
+            return
+        try:
             if found.kind == "A":
                 seq, left, right, status = (int(f) for f in found.fields)
                 self.report = BaseReport(seq, left / 1000.0, right / 1000.0, status, received_ns)
@@ -164,17 +179,28 @@ class SerialBase:
                     sent = self._sent_at.pop(seq, None)
                 if sent is not None:
                     self.latencies_ms.append((time.monotonic_ns() - sent) / 1e6)
+                self._status(status)
             elif found.kind == "J":
                 x, y, buttons = (int(f) for f in found.fields)
+                if abs(x) > 1000 or abs(y) > 1000:  # beyond full deflection: a broken stick or ADC
+                    self.stats.reject("joystick_out_of_range")
+                    return
                 self.joystick = (x / 1000.0, y / 1000.0, buttons, received_ns)
             elif found.kind == "B":
                 self.firmware = ",".join(found.fields)
             else:
-                raise proto.SentenceParseError(f"unexpected sentence FM{found.kind}")
-        except (proto.SentenceParseError, ValueError) as exc:
-            self.stats.reject(str(exc).split(":")[0][:40] or "malformed")
+                self.stats.reject("unexpected_sentence")
+                return
+        except ValueError:  # wrong field count or a field that is not an integer
+            self.stats.reject(f"malformed_{found.kind}")
             return
         self.stats.good += 1
+
+    def _status(self, status: int) -> None:
+        pressed = bool(status & proto.STATUS_ESTOP)
+        if pressed and not self._estop_seen and self.on_estop is not None:
+            self.on_estop("the chair's e-stop button")
+        self._estop_seen = pressed
 
 
 class ChairJoystick:
@@ -194,7 +220,7 @@ class ChairJoystick:
         if report is None:
             return None
         x, y, _buttons, received_ns = report
-        age = (time.time_ns() - received_ns) / 1e9
+        age = (time.monotonic_ns() - received_ns) / 1e9
         if age > self.max_age_s or (abs(x) < self.dead_zone and abs(y) < self.dead_zone):
             return None
         cfg = self.base.config

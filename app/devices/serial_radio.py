@@ -20,6 +20,7 @@ import serial
 
 from app.devices.formats import RadioFormat
 from app.devices.measurement import ParserStats, RadioMeasurement
+from app.devices.port_loop import serve_port
 
 log = logging.getLogger(__name__)
 
@@ -33,7 +34,7 @@ class RadioPortConfig:
     baud: int | None = None
     """``None``: the format's default (921600 for Nooploop, 115200 for Qorvo and Decawave)."""
     tag: str = ""
-    """Only measurements of this tag id ("" takes any; the first one each frame otherwise)."""
+    """Only measurements of this tag id ("" takes any: the last one of each frame)."""
     aoa_sign: float = 1.0
     """-1 for a radio mounted so that its angles come out mirrored (upside down)."""
     reconnect_s: float = 0.5
@@ -46,7 +47,7 @@ class SerialRadio:
     def __init__(self, config: RadioPortConfig) -> None:
         self.config = config
         self.parser = config.format.parser()
-        self._latest: RadioMeasurement | None = None
+        self._latest: tuple[RadioMeasurement, int] | None = None
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -59,7 +60,9 @@ class SerialRadio:
     def stats(self) -> ParserStats:
         return self.parser.stats
 
-    def latest(self) -> RadioMeasurement | None:
+    def latest(self) -> tuple[RadioMeasurement, int] | None:
+        """The newest measurement and when it arrived on the monotonic clock (``time.monotonic_ns``:
+        ages must not jump when the wall clock is set), or ``None`` before the first."""
         with self._lock:
             return self._latest
 
@@ -75,21 +78,25 @@ class SerialRadio:
 
     def _run(self) -> None:
         config = self.config
-        while not self._stop.is_set():
-            try:
-                with serial.Serial(config.port, config.baud or config.format.baud, timeout=0.05) as port:
-                    self.connects += 1
-                    self.connected.set()
-                    log.info("radio on %s connected", config.port)
-                    for line in config.init:
-                        port.write(line.encode("ascii") + b"\r")
-                        self._stop.wait(0.2)
-                    self._read(port)
-            except (serial.SerialException, OSError, ValueError) as exc:
-                self.last_error = str(exc)
-            self.connected.clear()
-            if not self._stop.is_set():
-                self._stop.wait(config.reconnect_s)
+        serve_port(
+            config.port,
+            config.baud or config.format.baud,
+            self._serve,
+            stop=self._stop,
+            connected=self.connected,
+            reconnect_s=config.reconnect_s,
+            on_error=self._error,
+        )
+
+    def _error(self, text: str) -> None:
+        self.last_error = text
+
+    def _serve(self, port: serial.Serial) -> None:
+        self.connects += 1
+        for line in self.config.init:
+            port.write(line.encode("ascii") + b"\r")
+            self._stop.wait(0.2)
+        self._read(port)
 
     def _read(self, port: serial.Serial) -> None:
         config = self.config
@@ -97,15 +104,22 @@ class SerialRadio:
             data = port.read(max(1, min(port.in_waiting, 4096)))
             if not data:
                 continue
-            received = time.time_ns()
-            for found in self.parser.feed(data, received):
-                if config.tag and found.tag != config.tag:
+            received, monotonic = time.time_ns(), time.monotonic_ns()
+            try:
+                found = self.parser.feed(data, received)
+            except Exception:  # the parser met input it cannot handle: drop it, keep reading
+                log.exception("radio on %s: parser failed", config.port)
+                self.parser = config.format.parser()
+                self.stats.reject("parser_error")
+                continue
+            for measurement in found:
+                if config.tag and measurement.tag != config.tag:
                     continue
-                kept = found
-                if config.aoa_sign != 1.0 and math.isfinite(found.aoa_rad):
-                    kept = replace(found, aoa_rad=config.aoa_sign * found.aoa_rad)
+                kept = measurement
+                if config.aoa_sign != 1.0 and math.isfinite(measurement.aoa_rad):
+                    kept = replace(measurement, aoa_rad=config.aoa_sign * measurement.aoa_rad)
                 with self._lock:
-                    self._latest = kept
+                    self._latest = (kept, monotonic)
 
 
 __all__ = ["RadioPortConfig", "SerialRadio"]

@@ -22,24 +22,27 @@ class SerialUwbSource:
             radio.start()
 
     def read(self, now_s: float) -> Observation:
-        now_ns = time.time_ns()
+        """Ages are measured on the monotonic clock (a wall clock set back by NTP must not make an old
+        reading look fresh); the stamps recorded are the wall-clock receive times."""
+        now_ns = time.monotonic_ns()
         readings = []
         for radio in self.radios:
-            measurement = radio.latest()
-            if measurement is None:
+            latest = radio.latest()
+            if latest is None:
                 readings.append(INVALID_READING)
                 continue
+            measurement, arrived_ns = latest
             readings.append(
                 UwbReading(
                     range_m=measurement.range_m,
                     aoa_rad=measurement.aoa_rad,
                     range_valid=True,
                     aoa_valid=math.isfinite(measurement.aoa_rad),
-                    age_s=max(now_ns - measurement.received_ns, 0) / 1e9,
+                    age_s=max(now_ns - arrived_ns, 0) / 1e9,
                     stamp_ns=measurement.received_ns,
                 )
             )
-        return Observation((readings[0], readings[1]), now_ns)
+        return Observation((readings[0], readings[1]), time.time_ns())
 
     def close(self) -> None:
         for radio in self.radios:

@@ -213,11 +213,15 @@ class ImportReport:
         }
 
 
-def _field(message: Any, path: str) -> float:
+def _field(message: Any, path: str, topic: str) -> float:
     value = message
-    for part in path.split("."):
-        value = getattr(value, part)
-    return float(value)
+    try:
+        for part in path.split("."):
+            value = getattr(value, part)
+        return float(value)
+    except (AttributeError, TypeError, ValueError):
+        kind = getattr(message, "__msgtype__", type(message).__name__)
+        raise BagImportError(topic, f"its {kind} messages have no number at field {path!r}") from None
 
 
 def _yaw(q: Any) -> float:
@@ -246,20 +250,28 @@ def read_topics(reader: Any, bag_map: BagMap) -> dict[str, TopicSeries]:
         stamp = header.stamp.sec * 1_000_000_000 + header.stamp.nanosec if header is not None else None
         role = roles[connection.topic]
         if role.startswith("range:"):
-            value = _field(message, role.split(":", 1)[1])
+            value = _field(message, role.split(":", 1)[1], connection.topic)
             low, high = getattr(message, "min_range", 0.0), getattr(message, "max_range", 0.0)
             if high > low and not low <= value <= high:
                 value = math.nan
             values: tuple[float, ...] = (value,)
         elif role.startswith("aoa:"):
             _, path, unit = role.split(":")
-            angle = _field(message, path)
+            angle = _field(message, path, connection.topic)
             values = (math.radians(angle) if unit == "deg" else angle,)
         elif role == "pose":
-            pose = message.pose
+            pose = getattr(message, "pose", None)
+            if pose is None or not hasattr(pose, "position"):
+                raise BagImportError(
+                    connection.topic, f"a pose topic must be PoseStamped, not {connection.msgtype}"
+                )
             values = (pose.position.x, pose.position.y, _yaw(pose.orientation))
         else:
             twist = getattr(message, "twist", message)
+            if not hasattr(twist, "linear"):
+                raise BagImportError(
+                    connection.topic, f"a command must be Twist or TwistStamped, not {connection.msgtype}"
+                )
             values = (twist.linear.x, twist.angular.z)
         rows[connection.topic].append((log_ns, stamp, values))
     out = {}

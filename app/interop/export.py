@@ -8,10 +8,11 @@
   (the operator's where a human drove, else what was applied), ``timestamp``, ``frame_index``,
   ``episode_index``, ``index``, ``task_index``, ``next.done``, and ``is_pair``: the trainer's own rule
   for a training pair (``trainer.dataset``, review labels included), so a LeRobot policy can train on
-  exactly what followme trains on.
+  exactly what followme trains on (with ``--inputs R`` for a range-only session, as for training).
 - **rosbag2**: one rosbag2 directory per session written with rosbags' ``Writer`` (MCAP storage, the
   message definitions inside, so ``ros2 bag play`` and rosbags read the followme types), every topic
-  copied message for message.
+  (an empty one too) copied message for message, the session's metadata in ``metadata.yaml``'s
+  ``custom_data`` (``followme.<key>``).
 - **csv**: one CSV per session, the review's aligned ticks (``app.review.export.ticks_csv``).
 """
 
@@ -33,6 +34,8 @@ from recorder.reader import read_session
 
 FORMATS = ("lerobot", "rosbag2", "csv")
 TASK = "follow the walking leader"
+CHUNK_SIZE = 1000
+DATA_PATH = "data/chunk-{episode_chunk:03d}/episode_{episode_index:06d}.parquet"
 
 
 @dataclass
@@ -53,20 +56,29 @@ class ExportReport:
         }
 
 
-def export(sessions: Sequence[str | os.PathLike[str]], fmt: str, out: str | os.PathLike[str]) -> ExportReport:
+def export(
+    sessions: Sequence[str | os.PathLike[str]], fmt: str, out: str | os.PathLike[str], *, inputs: str = "RA"
+) -> ExportReport:
+    """Write ``sessions`` as ``fmt`` into the new (or empty) folder ``out``.
+
+    Every session is read first, so a bad one stops the export before anything is written.
+    ``inputs`` is the input set whose usable observations make a training pair (``lerobot``'s
+    ``is_pair``), as for ``followme train --inputs``.
+    """
     if fmt not in FORMATS:
         raise ValueError(f"unknown export format {fmt!r}; expected one of {', '.join(FORMATS)}")
     target = Path(out)
-    if target.exists() and any(target.iterdir()):
-        raise FileExistsError(f"{target}: exists and is not empty; export into a new folder")
+    if target.exists() and (not target.is_dir() or any(target.iterdir())):
+        raise FileExistsError(f"{target}: exists and is not an empty folder; export into a new folder")
+    loaded = [read_session(s, strict=fmt == "rosbag2") for s in sessions]
     target.mkdir(parents=True, exist_ok=True)
     report = ExportReport(fmt, str(target))
     if fmt == "lerobot":
-        _lerobot(sessions, target, report)
+        _lerobot(sessions, loaded, target, report, inputs)
     elif fmt == "rosbag2":
-        _rosbag2(sessions, target, report)
+        _rosbag2(sessions, loaded, target, report)
     else:
-        _csv(sessions, target, report)
+        _csv(sessions, loaded, target, report)
     return report
 
 
@@ -79,13 +91,17 @@ def _stem(path: str | os.PathLike[str], used: set[str]) -> str:
     return stem
 
 
-def _csv(sessions: Sequence[str | os.PathLike[str]], target: Path, report: ExportReport) -> None:
+def _csv(
+    sessions: Sequence[str | os.PathLike[str]],
+    loaded: list[SessionArrays],
+    target: Path,
+    report: ExportReport,
+) -> None:
     from app.review.export import ticks_csv
     from recorder.labels import load_labels
 
     used: set[str] = set()
-    for session in sessions:
-        arrays = read_session(session)
+    for session, arrays in zip(sessions, loaded, strict=True):
         path = target / f"{_stem(session, used)}.csv"
         path.write_bytes(ticks_csv(arrays, load_labels(session)))
         report.files.append(str(path))
@@ -93,7 +109,12 @@ def _csv(sessions: Sequence[str | os.PathLike[str]], target: Path, report: Expor
         report.frames += len(arrays)
 
 
-def _rosbag2(sessions: Sequence[str | os.PathLike[str]], target: Path, report: ExportReport) -> None:
+def _rosbag2(
+    sessions: Sequence[str | os.PathLike[str]],
+    loaded: list[SessionArrays],
+    target: Path,
+    report: ExportReport,
+) -> None:
     from mcap.reader import make_reader
     from rosbags.rosbag2 import StoragePlugin, Writer
 
@@ -101,30 +122,41 @@ def _rosbag2(sessions: Sequence[str | os.PathLike[str]], target: Path, report: E
 
     store = typestore()
     used: set[str] = set()
-    for session in sessions:
-        read_session(session, strict=True)  # a bad or truncated file is refused before anything is written
+    for session, arrays in zip(sessions, loaded, strict=True):
         bag = target / _stem(session, used)
         messages = 0
         with (
             open(session, "rb") as stream,
             Writer(bag, version=8, storage_plugin=StoragePlugin.MCAP) as writer,
         ):
+            reader = make_reader(stream)
+            summary = reader.get_summary()
             connections: dict[int, Any] = {}
-            for schema, channel, message in make_reader(stream).iter_messages(log_time_order=True):
-                if schema is None:
-                    continue  # a channel without a schema is no ROS topic (a session has none)
-                if channel.id not in connections:
-                    connections[channel.id] = writer.add_connection(
-                        channel.topic, schema.name, typestore=store
-                    )
-                writer.write(connections[channel.id], message.log_time, message.data)
-                messages += 1
+            if summary is not None:
+                for channel in sorted(summary.channels.values(), key=lambda c: c.id):  # empty topics too
+                    schema = summary.schemas.get(channel.schema_id)
+                    if schema is not None:  # a channel without a schema is no ROS topic
+                        connections[channel.id] = writer.add_connection(
+                            channel.topic, schema.name, typestore=store
+                        )
+            for key, value in arrays.metadata.items():  # how the session was made, in metadata.yaml
+                writer.set_custom_data(f"followme.{key}", value)
+            for _schema, channel, message in reader.iter_messages(log_time_order=True):
+                if channel.id in connections:
+                    writer.write(connections[channel.id], message.log_time, message.data)
+                    messages += 1
         report.files.append(str(bag))
         report.sessions += 1
         report.frames += messages
 
 
-def _lerobot(sessions: Sequence[str | os.PathLike[str]], target: Path, report: ExportReport) -> None:
+def _lerobot(
+    sessions: Sequence[str | os.PathLike[str]],
+    loaded: list[SessionArrays],
+    target: Path,
+    report: ExportReport,
+    inputs: str,
+) -> None:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -133,13 +165,10 @@ def _lerobot(sessions: Sequence[str | os.PathLike[str]], target: Path, report: E
     from trainer.pairs import pair_candidates
 
     (target / "meta").mkdir()
-    data = target / "data" / "chunk-000"
-    data.mkdir(parents=True)
     episodes, states, actions = [], [], []
     index = 0
-    config = DatasetConfig()
-    for episode, session in enumerate(sessions):
-        arrays = read_session(session)
+    config = DatasetConfig(inputs=inputs)  # type: ignore[arg-type]
+    for episode, (session, arrays) in enumerate(zip(sessions, loaded, strict=True)):
         n = len(arrays)
         state, valid = _state(arrays)
         action = _action(arrays)
@@ -160,13 +189,14 @@ def _lerobot(sessions: Sequence[str | os.PathLike[str]], target: Path, report: E
                 "is_pair": pa.array(candidates & usable & ~excluded),
             }
         )
-        path = data / f"episode_{episode:06d}.parquet"
+        path = target / DATA_PATH.format(episode_chunk=episode // CHUNK_SIZE, episode_index=episode)
+        path.parent.mkdir(parents=True, exist_ok=True)
         pq.write_table(table, path)
         report.files.append(str(path))
         episodes.append(
             {"episode_index": episode, "tasks": [TASK], "length": n, "source": os.fspath(session)}
         )
-        states.append(state[valid.all(axis=1)])
+        states.append(np.where(valid, state, np.nan))
         actions.append(action)
         index += n
     _write_meta(target, episodes, index, states, actions)
@@ -194,15 +224,17 @@ def _action(arrays: SessionArrays) -> np.ndarray:
     return np.nan_to_num(action).astype(np.float32)
 
 
-def _stats(values: np.ndarray) -> dict[str, list[float]]:
-    if not len(values):
-        return {}
-    return {
-        "mean": values.mean(axis=0).tolist(),
-        "std": values.std(axis=0).tolist(),
-        "min": values.min(axis=0).tolist(),
-        "max": values.max(axis=0).tolist(),
-    }
+def _stats(values: np.ndarray) -> dict[str, list[float | None]]:
+    """Per column over its real values (NaN marks an invalid reading); ``None`` for a column with none."""
+
+    def column(reduce: Any) -> list[float | None]:
+        out: list[float | None] = []
+        for k in range(values.shape[1]):
+            real = values[:, k][np.isfinite(values[:, k])]
+            out.append(float(reduce(real)) if len(real) else None)
+        return out
+
+    return {"mean": column(np.mean), "std": column(np.std), "min": column(np.min), "max": column(np.max)}
 
 
 def _write_meta(
@@ -219,10 +251,10 @@ def _write_meta(
         "total_episodes": len(episodes),
         "total_frames": frames,
         "total_tasks": 1,
-        "total_chunks": 1,
-        "chunks_size": 1000,
+        "total_chunks": max(1, math.ceil(len(episodes) / CHUNK_SIZE)),
+        "chunks_size": CHUNK_SIZE,
         "splits": {"train": f"0:{len(episodes)}"},
-        "data_path": "data/chunk-{episode_chunk:03d}/episode_{episode_index:06d}.parquet",
+        "data_path": DATA_PATH,
         "features": {
             "observation.state": {"dtype": "float32", "shape": [4], "names": ["r1", "a1", "r2", "a2"]},
             "observation.state_valid": {"dtype": "bool", "shape": [4], "names": ["r1", "a1", "r2", "a2"]},

@@ -42,6 +42,9 @@ from recorder.writer import SessionWriter
 
 FRESH_S = 0.15
 COMMAND_FRESH_S = 0.25
+ANGLE_MATCH_NS = 150_000_000
+"""An angle counts for a range only if it was measured within this of it (a dead angle topic does not
+lend its last value to every later range)."""
 
 
 def open_bag(path: str | os.PathLike[str]) -> object:
@@ -119,7 +122,9 @@ def _readings(bag_map: BagMap, series: dict[str, TopicSeries], ticks: np.ndarray
             value = float(source.values[i, 0])
             aoa = math.nan
             if angle is not None and a_where is not None and a_where[k] >= 0:
-                aoa = float(angle.values[int(a_where[k]), 0])
+                j = int(a_where[k])
+                if abs(int(angle.times[j]) - int(source.times[i])) <= ANGLE_MATCH_NS:  # the same round
+                    aoa = float(angle.values[j, 0])
             valid = math.isfinite(value)
             readings.append(
                 UwbReading(

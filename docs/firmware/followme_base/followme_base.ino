@@ -8,11 +8,14 @@
 //                  $FMB,1,<firmware>*CS                               after reset / after a timeout
 // CS: XOR of the bytes between '$' and '*', two upper-case hex digits.
 //
-// Safety, in this order: the e-stop input cuts the outputs; no valid sentence for TIMEOUT_MS stops
-// the chair (ramped at DECEL_MM_S2); a command outside the limits is clipped. Written for an
-// Arduino-class board (Uno, Nano, Micro, ESP32) with two PWM motor drivers (PWM + direction pins)
-// and quadrature encoders on interrupt pins. Adapt the pins, the scale factors and the driver
-// interface to your chair; test with the wheels off the ground first.
+// Safety, in this order: the e-stop loop (normally closed to ground) open or cut cuts the outputs and
+// stays latched until the host sends a zero command; no accepted command or heartbeat for TIMEOUT_MS
+// stops the chair; every output change is ramped (ACCEL up, DECEL down), so nothing jumps after an
+// e-stop or a timeout; a command outside the limits is clipped. Written for an Arduino-class board
+// (Uno, Nano, Micro; ESP32 with its ADC set to 10 bits) with two PWM motor drivers (PWM + direction
+// pins) and quadrature encoders on interrupt pins. Adapt the pins, the scale factors and the driver
+// interface to your chair; test with the wheels off the ground first. The e-stop is also what the
+// motor drivers' own enable line should be wired to, so that it stops the wheels without software.
 
 #include <Arduino.h>
 
@@ -22,13 +25,14 @@ const float WHEEL_MM_PER_TICK = 0.50f;  // encoder resolution at the wheel
 const int   V_MAX_MM_S = 1200;          // the host's safety layer limits too: defence in depth
 const int   W_MAX_MRAD_S = 1500;
 const float DECEL_MM_S2 = 1500.0f;
+const float ACCEL_MM_S2 = 1000.0f;
 const unsigned long TIMEOUT_MS = 200;
 
 // ---- pins -----------------------------------------------------------------------------------
 const int PIN_PWM_L = 5, PIN_DIR_L = 4, PIN_PWM_R = 6, PIN_DIR_R = 7;
 const int PIN_ENC_L = 2, PIN_ENC_R = 3;      // interrupt pins (a second channel gives direction)
 const int PIN_ENC_L_B = 8, PIN_ENC_R_B = 9;
-const int PIN_ESTOP = 10;                     // LOW = pressed (normally closed loop to ground)
+const int PIN_ESTOP = 10;                     // the normally closed loop to ground: HIGH = pressed or cut
 const int PIN_JOY_X = A0, PIN_JOY_Y = A1;    // the chair's joystick, centred at mid-scale
 
 const uint8_t STATUS_TIMEOUT = 1, STATUS_ESTOP = 2, STATUS_FAULT = 4;
@@ -42,6 +46,8 @@ uint8_t lineLen = 0;
 long lastSeq = -1;
 unsigned long lastSentenceMs = 0;
 bool timedOut = true;
+bool timeoutUnreported = false;   // said once, in the next acknowledgement
+bool estopLatched = false;        // released only by a zero command after the button is back
 float targetL = 0, targetR = 0, outL = 0, outR = 0;   // wheel speeds, mm/s
 float measuredL = 0, measuredR = 0;
 unsigned long lastControlMs = 0, lastJoystickMs = 0;
@@ -51,15 +57,18 @@ uint8_t xorOf(const char* s, uint8_t n) { uint8_t c = 0; for (uint8_t i = 0; i <
 
 void send(const char* body) {              // body without '$' and '*CS'
   char out[72];
-  snprintf(out, sizeof out, "$%s*%02X\r\n", body, xorOf(body, strlen(body)));
-  Serial.print(out);
+  int n = snprintf(out, sizeof out, "$%s*%02X\r\n", body, xorOf(body, strlen(body)));
+  if (Serial.availableForWrite() >= n) Serial.print(out);  // never block: a stalled host drops replies
 }
 
 void hello() { send("FMB,1,followme_base-ref"); }
 
+bool estopInput() { return digitalRead(PIN_ESTOP) == HIGH; }
+
 void ack(long seq) {
   char body[48];
-  uint8_t status = (timedOut ? STATUS_TIMEOUT : 0) | (digitalRead(PIN_ESTOP) == LOW ? STATUS_ESTOP : 0);
+  uint8_t status = (timeoutUnreported ? STATUS_TIMEOUT : 0) | (estopLatched ? STATUS_ESTOP : 0);
+  timeoutUnreported = false;
   snprintf(body, sizeof body, "FMA,%ld,%d,%d,%u", seq, (int)measuredL, (int)measuredR, status);
   send(body);
 }
@@ -82,18 +91,22 @@ bool parse(char* s, char& kind, long* f, uint8_t& n) {
 void onSentence(char* s) {
   char kind; long f[3]; uint8_t n;
   if (!parse(s, kind, f, n) || n < 1) return;
-  lastSentenceMs = millis();
+  if (kind == 'V' && (n != 3 || !newer(f[0], lastSeq))) return;  // late and old: ignored, feeds nothing
+  if (kind != 'V' && kind != 'H') return;
+  lastSentenceMs = millis();                      // only an accepted command or heartbeat feeds it
   if (timedOut) { timedOut = false; hello(); }
-  if (kind == 'V' && n == 3) {
-    if (!newer(f[0], lastSeq)) return;            // late and old: ignored, not acknowledged
-    lastSeq = f[0];
+  lastSeq = f[0];
+  if (kind == 'V') {
     long v = constrain(f[1], -V_MAX_MM_S / 4, V_MAX_MM_S);
     long w = constrain(f[2], -W_MAX_MRAD_S, W_MAX_MRAD_S);
+    if (estopLatched && v == 0 && w == 0 && !estopInput()) estopLatched = false;  // the host said stop
     float half = 0.5f * TRACK_M * w;              // mrad/s * m = mm/s
     targetL = v - half;
     targetR = v + half;
+  } else {
+    targetL = targetR = 0;                        // a heartbeat: alive, hold still
   }
-  if (kind == 'V' || kind == 'H') ack(f[0]);
+  ack(f[0]);
 }
 
 void drive(int pwmPin, int dirPin, float mmPerS) {
@@ -101,9 +114,17 @@ void drive(int pwmPin, int dirPin, float mmPerS) {
   analogWrite(pwmPin, (int)constrain(fabs(mmPerS) * 255.0f / V_MAX_MM_S, 0, 255));  // open loop: tune
 }
 
-float ramp(float from, float to, float step) { return to > from ? min(to, from + step) : max(to, from - step); }
+// Towards `to`, at most ACCEL away from zero and DECEL towards it, per control period of dt seconds.
+float ramp(float from, float to, float dt) {
+  bool speedingUp = fabs(to) > fabs(from) && (to >= 0) == (from >= 0);
+  float step = (speedingUp ? ACCEL_MM_S2 : DECEL_MM_S2) * dt;
+  return to > from ? min(to, from + step) : max(to, from - step);
+}
 
 void setup() {
+#if defined(ARDUINO_ARCH_ESP32)
+  analogReadResolution(10);                      // the joystick mapping below expects 0..1023
+#endif
   Serial.begin(115200);
   pinMode(PIN_PWM_L, OUTPUT); pinMode(PIN_DIR_L, OUTPUT); pinMode(PIN_PWM_R, OUTPUT); pinMode(PIN_DIR_R, OUTPUT);
   pinMode(PIN_ENC_L_B, INPUT_PULLUP); pinMode(PIN_ENC_R_B, INPUT_PULLUP); pinMode(PIN_ESTOP, INPUT_PULLUP);
@@ -120,7 +141,13 @@ void loop() {
     else lineLen = 0;                            // too long: noise, start again
   }
   unsigned long now = millis();
-  if (!timedOut && now - lastSentenceMs > TIMEOUT_MS) { timedOut = true; targetL = targetR = 0; }
+  if (!timedOut && now - lastSentenceMs > TIMEOUT_MS) {
+    timedOut = true;
+    timeoutUnreported = true;
+    lastSeq = -1;                                // a restarted host counts from anywhere
+    targetL = targetR = 0;
+  }
+  if (estopInput()) estopLatched = true;
   if (now - lastControlMs >= 10) {               // 100 Hz: measure, ramp, drive
     float dt = (now - lastControlMs) / 1000.0f;
     lastControlMs = now;
@@ -128,10 +155,11 @@ void loop() {
     measuredL = (l - lastEncL) * WHEEL_MM_PER_TICK / dt;
     measuredR = (r - lastEncR) * WHEEL_MM_PER_TICK / dt;
     lastEncL = l; lastEncR = r;
-    bool estop = digitalRead(PIN_ESTOP) == LOW;
-    float step = DECEL_MM_S2 * dt;
-    outL = estop ? 0 : ramp(outL, targetL, timedOut ? step : 1e9f);  // the host ramps; a timeout ramps here
-    outR = estop ? 0 : ramp(outR, targetR, timedOut ? step : 1e9f);
+    if (estopLatched) { outL = outR = 0; }       // cut at once; back only through the ramp
+    else {
+      outL = ramp(outL, targetL, dt);
+      outR = ramp(outR, targetR, dt);
+    }
     drive(PIN_PWM_L, PIN_DIR_L, outL);
     drive(PIN_PWM_R, PIN_DIR_R, outR);
   }
