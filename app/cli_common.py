@@ -101,6 +101,19 @@ def add_serve_arguments(p: argparse.ArgumentParser, default_port: int = 8080) ->
     p.add_argument("--token", default=None, help="access token (generated when serving off localhost)")
 
 
+def serve_until_stopped(duration_s: float | None) -> None:
+    """Block until ``duration_s`` passes, Ctrl-C, or SIGTERM (what a server command does while it runs;
+    the caller closes what it opened afterwards, in a ``finally``)."""
+    import contextlib
+    import signal
+    import threading
+
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    with contextlib.suppress(KeyboardInterrupt):
+        stop.wait(duration_s)
+
+
 def add_json(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--json", action="store_true", help="print exactly one JSON object on stdout (logs go to stderr)"
@@ -127,4 +140,5 @@ __all__ = [
     "positive_float",
     "positive_int",
     "seed_list",
+    "serve_until_stopped",
 ]

@@ -4,14 +4,19 @@ from __future__ import annotations
 
 import argparse
 import json
-import signal
 import sys
 import tempfile
-import threading
 from pathlib import Path
 from typing import Any
 
-from app.cli_common import EXIT_OK, BadInputError, add_json, non_negative_int, positive_float
+from app.cli_common import (
+    EXIT_OK,
+    BadInputError,
+    add_json,
+    non_negative_int,
+    positive_float,
+    serve_until_stopped,
+)
 
 DEVICES = ("nlink", "qorvo", "dwm1001", "base")
 
@@ -83,12 +88,8 @@ def cmd_emulate(args: argparse.Namespace) -> int:
         if radios:
             print(f"config: {config_path}   (followme run --config {config_path})")
     sys.stdout.flush()
-    stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
     try:
-        stop.wait(args.duration)
-    except KeyboardInterrupt:
-        pass
+        serve_until_stopped(args.duration)
     finally:
         emulator.close()
     return EXIT_OK

@@ -3,13 +3,18 @@
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
-import threading
 from pathlib import Path
 from typing import Any
 
-from app.cli_common import EXIT_OK, BadInputError, add_serve_arguments, non_negative_int, positive_float
+from app.cli_common import (
+    EXIT_OK,
+    BadInputError,
+    add_serve_arguments,
+    non_negative_int,
+    positive_float,
+    serve_until_stopped,
+)
 
 
 def _common(p: argparse.ArgumentParser) -> None:
@@ -128,12 +133,8 @@ def cmd_live(args: argparse.Namespace) -> int:
     print(f"teleop page (phone): {ui.gateway.url('/teleop.html')}", flush=True)
     if ui.token:
         print("anyone with this address can drive: share it only with the operators", file=sys.stderr)
-    stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
     try:
-        stop.wait(getattr(args, "duration", None))
-    except KeyboardInterrupt:
-        pass
+        serve_until_stopped(getattr(args, "duration", None))
     finally:
         session = runtime.recording.stop()
         if session is not None:

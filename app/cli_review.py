@@ -5,13 +5,19 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import signal
 import sys
-import threading
 from pathlib import Path
 from typing import Any
 
-from app.cli_common import EXIT_OK, BadInputError, add_json, add_serve_arguments, emit, positive_float
+from app.cli_common import (
+    EXIT_OK,
+    BadInputError,
+    add_json,
+    add_serve_arguments,
+    emit,
+    positive_float,
+    serve_until_stopped,
+)
 
 
 def add_parsers(sub: Any) -> None:
@@ -92,12 +98,8 @@ def cmd_review(args: argparse.Namespace) -> int:
     else:
         print(f"followme review: {ui.url}", flush=True)
     sys.stdout.flush()
-    stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
     try:
-        stop.wait(args.duration)
-    except KeyboardInterrupt:
-        pass
+        serve_until_stopped(args.duration)
     finally:
         ui.close()
     return EXIT_OK
