@@ -187,9 +187,9 @@ def test_the_chairs_estop_button_reaches_the_host_and_a_wild_joystick_is_refused
     base.on_estop = pressed.append
     _drive(base, Command(0.5, 0.0), 0.5)
     emulator.estop_pressed = True
-    _drive(base, Command(0.5, 0.0), 0.5)
+    _drive(base, Command(0.5, 0.0), 1.5)  # the host keeps asking; the chair brakes to a stop all the same
     assert pressed == ["the chair's e-stop button"]  # once, on the press
-    assert emulator.world.chair.v == pytest.approx(0.0, abs=0.05)
+    assert emulator.world.chair.v == pytest.approx(0.0, abs=0.02)
     assert base.report is not None and base.report.status & proto.STATUS_ESTOP
     base._sentence(proto.sentence("J", 3000, 0, 0).decode(), time.monotonic_ns())  # a 12-bit ADC read as 10
     assert base.stats.reasons.get("joystick_out_of_range") == 1 and base.joystick is None
