@@ -18,6 +18,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -160,9 +161,7 @@ def _lerobot(
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from trainer.dataset import DatasetConfig, session_labels
-    from trainer.features import usable_mask
-    from trainer.pairs import pair_candidates
+    from trainer.dataset import DatasetConfig
 
     (target / "meta").mkdir()
     episodes, states, actions = [], [], []
@@ -172,9 +171,6 @@ def _lerobot(
         n = len(arrays)
         state, valid = _state(arrays)
         action = _action(arrays)
-        candidates = pair_candidates(arrays, config.max_human_age_s, config.policy_pairs).candidate
-        usable, _ = usable_mask(arrays, config.inputs, config.max_uwb_age_s)
-        excluded = session_labels(arrays).excluded_mask(arrays.stamp_ns)
         table = pa.table(
             {
                 "observation.state": pa.array(list(state), type=pa.list_(pa.float32(), 4)),
@@ -186,7 +182,7 @@ def _lerobot(
                 "index": pa.array(np.arange(index, index + n, dtype=np.int64)),
                 "task_index": pa.array(np.zeros(n, dtype=np.int64)),
                 "next.done": pa.array(np.arange(n) == n - 1),
-                "is_pair": pa.array(candidates & usable & ~excluded),
+                "is_pair": pa.array(_pairs(arrays, config)),
             }
         )
         path = target / DATA_PATH.format(episode_chunk=episode // CHUNK_SIZE, episode_index=episode)
@@ -202,6 +198,18 @@ def _lerobot(
     _write_meta(target, episodes, index, states, actions)
     report.sessions = len(episodes)
     report.frames = index
+
+
+def _pairs(arrays: SessionArrays, config: Any) -> np.ndarray:
+    """Per tick: a training pair, by the trainer's own code (``trainer.dataset.session_data``)."""
+    from trainer.dataset import session_data, session_labels
+    from trainer.errors import DatasetError
+
+    session_labels(arrays)  # a damaged labels file stops the export, as it stops training
+    pairs = np.zeros(len(arrays), dtype=bool)
+    with contextlib.suppress(DatasetError):  # no usable radio data for these inputs at all: no pairs
+        pairs[session_data(arrays, config).rows] = True
+    return pairs
 
 
 def _state(arrays: SessionArrays) -> tuple[np.ndarray, np.ndarray]:
