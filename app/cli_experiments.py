@@ -67,11 +67,13 @@ def add_parsers(sub: Any) -> None:
     )
     ev.add_argument(
         "--hardware-seed",
-        type=non_negative_int,
+        type=_hardware_seed,
         default=None,
-        metavar="N",
-        help="the same radios (bias, noise, angle offset: those of seed N) in every run; default: each "
-        "seed its own radios. A policy trained on sessions of seed N meets the radios it learned on",
+        metavar="{N,each}",
+        help="the radios (bias, noise, angle offset) of every run: N: those of seed N; each: each seed "
+        "its own. Default: a checkpoint drives on the radios its demonstrations were recorded with, as a "
+        "real chair keeps its radios (each seed its own, and said so, when they were several or real "
+        "ones); baseline and expert on each seed's own",
     )
     ev.add_argument(
         "--target-distance",
@@ -229,6 +231,18 @@ def cmd_table1(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _hardware_seed(text: str) -> int | str:
+    """``--hardware-seed``: a seed (non-negative integer) or ``each``."""
+    if text.strip().lower() == "each":
+        return "each"
+    try:
+        return non_negative_int(text)
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(
+            f"expected a seed (a whole number >= 0) or each, got {text!r}"
+        ) from None
+
+
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from app.evaluation.runner import BUILTIN_CONTROLLERS, EvaluateConfig, evaluate, summary_path
 
@@ -246,7 +260,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
             seeds=args.seeds,
             duration_s=args.duration,
             sensor=args.sensor,
-            hardware_seed=args.hardware_seed,
+            hardware_seed=None if args.hardware_seed == "each" else args.hardware_seed,
+            radios="each" if args.hardware_seed == "each" else "demonstrations",
             target_distance_m=args.target_distance,
             figures=not args.no_figures,
             overwrite=args.overwrite,
@@ -261,7 +276,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         except (ValueError, FileExistsError, FileNotFoundError) as exc:
             raise BadInputError(str(exc)) from exc
     payload = result.as_dict()
-    summary = summary_path(config)
+    summary = summary_path(config, result.radios)
     payload["metrics_file"] = str(summary)
     summary.write_text(json.dumps(payload, indent=2) + "\n")
     emit(args, payload, result.describe() + f"\n  metrics in {summary}")

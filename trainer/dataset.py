@@ -36,11 +36,13 @@ Nothing here normalizes or splits: :mod:`trainer.normalization` and :mod:`traine
 
 from __future__ import annotations
 
+import json
 import math
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TypeGuard
 
 import numpy as np
 import numpy.typing as npt
@@ -131,6 +133,8 @@ class SessionReport:
     truncated: bool = False
     mean_true_following_distance_m: float = math.nan
     """Mean ground-truth distance over the pairs (NaN unless every pair has ground truth)."""
+    hardware: dict[str, object] = field(default_factory=dict)
+    """Which radios recorded it (:func:`session_hardware`)."""
 
     def as_dict(self) -> dict[str, object]:
         return {
@@ -145,6 +149,7 @@ class SessionReport:
             "mean_following_distance_m": _json_float(self.mean_following_distance_m),
             "mean_true_following_distance_m": _json_float(self.mean_true_following_distance_m),
             "truncated": self.truncated,
+            "hardware": dict(self.hardware),
         }
 
 
@@ -346,6 +351,7 @@ def session_data(arrays: SessionArrays, config: DatasetConfig) -> SessionData:
         mean_following_distance_m=float(distance.mean()) if len(rows) else math.nan,
         truncated=arrays.truncated,
         mean_true_following_distance_m=float(true_distance.mean()) if len(rows) else math.nan,
+        hardware=session_hardware(arrays.metadata),
     )
     return SessionData(
         path=path,
@@ -365,6 +371,45 @@ def session_data(arrays: SessionArrays, config: DatasetConfig) -> SessionData:
         report=report,
         mirror_ok=mounts_symmetric(arrays.metadata),
     )
+
+
+def session_hardware(metadata: Mapping[str, str]) -> dict[str, object]:
+    """Which radios recorded a session, from its ``followme.session`` metadata.
+
+    A simulated session (``source`` = ``simulator``): ``{"source": "simulator", "hardware_seed": N}``,
+    the seed its radios' device constants (bias, noise level, angle offset) were drawn from: the
+    ``simulator`` record's ``hardware_seed``, or the session's ``seed`` when that is null (see
+    ``app.sim.world.SimConfig``); N is null when the metadata does not say. Any other session:
+    ``{"source": ...}`` as its metadata says (``radios``: a real chair's, ``import``: a bag's;
+    ``unknown`` without a source).
+    """
+    source = metadata.get("source") or "unknown"
+    if source != "simulator":
+        return {"source": source}
+    try:
+        simulator = json.loads(metadata.get("simulator") or "{}")
+    except json.JSONDecodeError:
+        simulator = {}
+    drawn = simulator.get("hardware_seed") if isinstance(simulator, dict) else None
+    seed: object = drawn if drawn is not None else metadata.get("seed")
+    if isinstance(seed, str):
+        try:
+            seed = int(seed)
+        except ValueError:
+            seed = None
+    return {"source": "simulator", "hardware_seed": seed if _is_int(seed) else None}
+
+
+def shared_hardware_seed(hardware: Sequence[Mapping[str, object]]) -> int | None:
+    """The one hardware seed of simulated sessions that all share their radios; ``None`` otherwise
+    (no session, sessions on different radios, real or imported radios, or radios not recorded)."""
+    seeds = {h.get("hardware_seed") if h.get("source") == "simulator" else None for h in hardware}
+    seed = seeds.pop() if len(seeds) == 1 else None
+    return seed if _is_int(seed) else None
+
+
+def _is_int(value: object) -> TypeGuard[int]:
+    return isinstance(value, int) and not isinstance(value, bool)
 
 
 def session_labels(arrays: SessionArrays) -> SessionLabels:
@@ -425,5 +470,7 @@ __all__ = [
     "dataset_from_sessions",
     "load_session",
     "session_data",
+    "session_hardware",
     "session_labels",
+    "shared_hardware_seed",
 ]

@@ -33,7 +33,7 @@ import numpy as np
 
 from trainer.artifact import ModelArtifact, mse
 from trainer.config import TrainConfig
-from trainer.dataset import Dataset, build_dataset
+from trainer.dataset import Dataset, build_dataset, shared_hardware_seed
 from trainer.errors import DatasetError
 from trainer.features import mirror_features, mirror_targets
 from trainer.normalization import Normalization
@@ -338,8 +338,9 @@ def _fit_model(
 
 
 def data_summary(dataset: Dataset, split: Split, weights: F64 | None = None) -> dict[str, Any]:
-    """Per session: path, name, ticks, pairs, train/test pairs, drops; overall: the following distance,
-    and per source of pairs (demonstration, intervention, policy) how many and their weight."""
+    """Per session: path, name, ticks, pairs, train/test pairs, drops, radios; overall: the following
+    distance, per source of pairs (demonstration, intervention, policy) how many and their weight, and
+    the hardware seed of the radios every session trained on shares (``None``: no one seed)."""
     sessions = []
     for i, s in enumerate(dataset.sessions):
         report = s.report.as_dict()
@@ -356,6 +357,13 @@ def data_summary(dataset: Dataset, split: Split, weights: F64 | None = None) -> 
         "by_source": _by_source(dataset, weights),
         "mean_following_distance_m": distance if math.isfinite(distance) else None,
         "mean_true_following_distance_m": true_distance if math.isfinite(true_distance) else None,
+        "hardware_seed": shared_hardware_seed(
+            [
+                s.report.hardware
+                for s, row in zip(dataset.sessions, sessions, strict=True)
+                if row["train_pairs"]
+            ]
+        ),
     }
 
 

@@ -14,15 +14,22 @@ target distance that is measured the way the run is (ground truth in the simulat
 ``mean_true_following_distance_m``; the baseline's configured ``follow_distance_m``; the demonstrator's
 ``follow_distance_m``; or the caller's ``target_distance_m``, which ``followme table2`` sets to the
 demonstrations' distance for every row so that all of them are judged against the same target.
+
+The radios (their device constants: range bias, noise level, angle offset; ``SimConfig.hardware_seed``)
+are, unless the caller names a seed: for a checkpoint, those its demonstrations were recorded with
+(``data.hardware_seed`` of the checkpoint), since a real chair keeps its radios and a policy learns
+their biases along with everything else; for the baseline and the demonstrator, and for a checkpoint
+that learned on several radios or on real ones, each seed draws its own. :class:`Radios` says which
+radios the runs used and why.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal, TypeGuard
 
 from app.controllers.baseline import BaselineConfig
 from app.evaluation.metrics import RunMetrics, RunSeries, aggregate, run_metrics, run_series
@@ -33,6 +40,8 @@ from app.simulate import SimulateConfig, run_simulation
 from recorder.reader import read_session
 
 BUILTIN_CONTROLLERS = ("baseline", "expert")
+RadiosPolicy = Literal["demonstrations", "each"]
+RADIOS_POLICIES: tuple[RadiosPolicy, ...] = ("demonstrations", "each")
 
 
 @dataclass(frozen=True)
@@ -49,8 +58,13 @@ class EvaluateConfig:
     sensor: str = "nominal"
     """A :meth:`UwbSensorConfig.profile` name: the radios' error model."""
     hardware_seed: int | None = None
-    """The same radios (bias, noise level, angle offset) in every run, those of this seed; ``None``:
-    each seed draws its own radios (a policy then meets radios other than those it learned on)."""
+    """The same radios (bias, noise level, angle offset) in every run, those of this seed, whatever the
+    controller; ``None``: as ``radios`` says."""
+    radios: RadiosPolicy = "demonstrations"
+    """Without ``hardware_seed``: ``demonstrations``: a checkpoint drives on the radios its
+    demonstrations were recorded with (each seed its own when they were several or real radios), the
+    baseline and the demonstrator on each seed's own; ``each``: each seed draws its own radios (a
+    policy then meets radios other than those it learned on)."""
     target_distance_m: float | None = None
     """Overrides the controller's own target distance."""
     label: str = ""
@@ -70,6 +84,8 @@ class EvaluateConfig:
         ):
             raise ValueError(f"target distance must be a positive number, got {self.target_distance_m}")
         UwbSensorConfig.profile(self.sensor)  # raises for an unknown name
+        if self.radios not in RADIOS_POLICIES:
+            raise ValueError(f"radios must be one of {', '.join(RADIOS_POLICIES)}, got {self.radios!r}")
 
     @property
     def name(self) -> str:
@@ -78,6 +94,25 @@ class EvaluateConfig:
         if self.controller in BUILTIN_CONTROLLERS:
             return self.controller
         return Path(self.controller).name or "policy"
+
+
+@dataclass(frozen=True)
+class Radios:
+    """The radios an evaluation's runs used, and why."""
+
+    hardware_seed: int | None
+    """Every run on the radios of this seed; ``None``: each seed on its own radios."""
+    source: str
+    """``given`` (``EvaluateConfig.hardware_seed``), ``checkpoint's demonstrations`` or ``each seed``."""
+    reason: str
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"hardware_seed": self.hardware_seed, "source": self.source, "reason": self.reason}
+
+    def describe(self) -> str:
+        if self.hardware_seed is None:
+            return f"each seed its own ({self.reason})"
+        return f"those of seed {self.hardware_seed} in every run ({self.reason})"
 
 
 @dataclass(frozen=True, eq=False)
@@ -96,6 +131,8 @@ class EvaluationResult:
     target_source: str
     """Where the target distance came from (``checkpoint``, ``baseline config``, ...)."""
     runs: list[RunRecord]
+    radios: Radios
+    """The radios the runs used and why (see :func:`resolve_radios`)."""
 
     @property
     def mean(self) -> dict[str, Any]:
@@ -108,7 +145,8 @@ class EvaluationResult:
             "label": cfg.name,
             "scenario": cfg.scenario,
             "sensor": cfg.sensor,
-            "hardware_seed": cfg.hardware_seed,
+            "hardware_seed": self.radios.hardware_seed,
+            "radios": self.radios.as_dict(),
             "target_distance_m": self.target_distance_m,
             "target_source": self.target_source,
             "seeds": [
@@ -129,6 +167,7 @@ class EvaluationResult:
         lines = [
             f"{cfg.name} on {cfg.scenario} ({cfg.sensor} radios), {len(self.runs)} seeds; "
             f"target distance {self.target_distance_m:.2f} m ({self.target_source})",
+            f"  radios: {self.radios.describe()}",
             "  seed  angle MAE  dist mean  dist MAE  min dist  speed std  accel rms  jerk rms  stops",
         ]
         rows = [(str(r.seed), r.metrics.as_dict()) for r in self.runs] + [("mean", m)]
@@ -178,19 +217,66 @@ def resolve_controller(config: EvaluateConfig) -> tuple[SimulateConfig, float, s
     return sim, target, source
 
 
-def _stem(config: EvaluateConfig) -> str:
+def resolve_radios(config: EvaluateConfig, checkpoint_data: Mapping[str, Any] | None = None) -> Radios:
+    """The radios of ``config``'s runs: ``hardware_seed`` when given, else as ``radios`` says.
+
+    ``checkpoint_data`` is the checkpoint's ``data`` block, when the caller has it loaded already (it is
+    read from the checkpoint otherwise; ``trainer.errors.CheckpointError`` names a problem).
+    """
+    if config.hardware_seed is not None:
+        return Radios(config.hardware_seed, "given", "given")
+    if config.radios == "each":
+        return Radios(None, "each seed", "asked for")
+    if config.controller in BUILTIN_CONTROLLERS:
+        return Radios(None, "each seed", f"the {config.controller} learned on no radios of its own")
+    if checkpoint_data is None:
+        from trainer.checkpoint import load_checkpoint
+
+        checkpoint_data = load_checkpoint(config.controller).data
+    return demonstrations_radios(checkpoint_data)
+
+
+def demonstrations_radios(data: Mapping[str, Any]) -> Radios:
+    """The radios a checkpoint (its ``data`` block) learned on, or each seed's own and why not."""
+    seed = data.get("hardware_seed")
+    if _is_int(seed):
+        return Radios(
+            seed, "checkpoint's demonstrations", "the checkpoint's demonstrations were recorded on them"
+        )
+    sessions = [s for s in data.get("sessions") or [] if isinstance(s, Mapping) and s.get("train_pairs", 1)]
+    hardware = [s.get("hardware") for s in sessions]
+    recorded = [h for h in hardware if isinstance(h, Mapping)]
+    if "hardware_seed" not in data or not sessions or len(recorded) < len(hardware):
+        why = "the checkpoint does not record which radios its demonstrations were recorded with"
+    elif real := sorted({str(h.get("source")) for h in recorded if h.get("source") != "simulator"}):
+        why = f"the checkpoint learned on radios the simulator lacks: sessions of source {', '.join(real)}"
+    elif any(not _is_int(h.get("hardware_seed")) for h in recorded):
+        why = "the checkpoint learned on simulated sessions that do not say which radios they had"
+    else:
+        seeds = ", ".join(str(n) for n in sorted({int(h["hardware_seed"]) for h in recorded}))
+        why = f"the checkpoint's demonstrations were recorded on different radios: hardware seeds {seeds}"
+    return Radios(None, "each seed", why)
+
+
+def _is_int(value: object) -> TypeGuard[int]:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _stem(config: EvaluateConfig, radios: Radios) -> str:
     sensor = "" if config.sensor == "nominal" else f"-{config.sensor}"
-    radios = "" if config.hardware_seed is None else f"-radios{config.hardware_seed}"
-    return f"{config.name}-{_slug(config.scenario)}{sensor}{radios}"
+    hardware = "" if radios.hardware_seed is None else f"-radios{radios.hardware_seed}"
+    return f"{config.name}-{_slug(config.scenario)}{sensor}{hardware}"
 
 
-def session_path(config: EvaluateConfig, seed: int) -> Path:
-    return config.out / f"{_stem(config)}-seed{seed}.mcap"
+def session_path(config: EvaluateConfig, seed: int, radios: Radios | None = None) -> Path:
+    """Where the run of ``seed`` is recorded; its name carries the radios (``-radiosN`` for one seed's
+    in every run), ``resolve_radios(config)`` unless given."""
+    return config.out / f"{_stem(config, radios or resolve_radios(config))}-seed{seed}.mcap"
 
 
-def summary_path(config: EvaluateConfig) -> Path:
-    """Where ``followme evaluate`` writes the runs' metrics (JSON)."""
-    return config.out / f"{_stem(config)}.json"
+def summary_path(config: EvaluateConfig, radios: Radios | None = None) -> Path:
+    """Where ``followme evaluate`` writes the runs' metrics (JSON); ``radios`` as for :func:`session_path`."""
+    return config.out / f"{_stem(config, radios or resolve_radios(config))}.json"
 
 
 def _slug(scenario: str) -> str:
@@ -198,13 +284,16 @@ def _slug(scenario: str) -> str:
 
 
 def evaluate(config: EvaluateConfig, on_run: Callable[[RunRecord], None] | None = None) -> EvaluationResult:
-    """Run and record every seed, measure each run, draw its figure. Returns the runs and their mean.
+    """Run and record every seed (on the radios of :func:`resolve_radios`), measure each run, draw its
+    figure. Returns the runs, their mean and the radios.
 
     Refuses (``FileExistsError``) to replace an existing session unless ``config.overwrite``.
     """
     sim, target, source = resolve_controller(config)
+    checkpoint = getattr(sim.policy, "checkpoint", None)
+    radios = resolve_radios(config, checkpoint.data if checkpoint is not None else None)
     config.out.mkdir(parents=True, exist_ok=True)
-    paths = [session_path(config, seed) for seed in config.seeds]
+    paths = [session_path(config, seed, radios) for seed in config.seeds]
     existing = [p for p in paths if p.exists()]
     if existing and not config.overwrite:
         raise FileExistsError(f"{existing[0]} exists; pass --overwrite to replace the runs")
@@ -223,7 +312,7 @@ def evaluate(config: EvaluateConfig, on_run: Callable[[RunRecord], None] | None 
                     seed=seed,
                     duration_s=config.duration_s,
                     sensor=sensor,
-                    hardware_seed=config.hardware_seed,
+                    hardware_seed=radios.hardware_seed,
                 ),
             )
         )
@@ -243,16 +332,21 @@ def evaluate(config: EvaluateConfig, on_run: Callable[[RunRecord], None] | None 
         runs.append(record)
         if on_run is not None:
             on_run(record)
-    return EvaluationResult(config, target, source, runs)
+    return EvaluationResult(config, target, source, runs, radios)
 
 
 __all__ = [
     "BUILTIN_CONTROLLERS",
+    "RADIOS_POLICIES",
     "EvaluateConfig",
     "EvaluationResult",
+    "Radios",
+    "RadiosPolicy",
     "RunRecord",
+    "demonstrations_radios",
     "evaluate",
     "resolve_controller",
+    "resolve_radios",
     "session_path",
     "summary_path",
 ]

@@ -155,6 +155,7 @@ def run_table2(config: Table2Config, on_step: Callable[[str], None] | None = Non
                     seeds=config.seeds,
                     sensor=sensor,
                     hardware_seed=hardware,
+                    radios="each",  # with hardware None: each seed's own radios, not the checkpoint's
                     target_distance_m=target,
                     label=Path(controller).name if controller not in ("baseline", "expert") else label,
                     figures=profile == "nominal",
