@@ -41,6 +41,8 @@ from app.cli_live import add_parsers as add_live_parsers
 from app.cli_live import cmd_live
 from app.cli_review import add_parsers as add_review_parsers
 from app.cli_review import cmd_compare, cmd_review
+from app.cli_robustness import add_parsers as add_robustness_parsers
+from app.cli_robustness import cmd_robustness
 
 
 def _build_parser() -> argparse.ArgumentParser:
@@ -129,6 +131,7 @@ def _build_parser() -> argparse.ArgumentParser:
     add_json(tr)
 
     add_experiment_parsers(sub)
+    add_robustness_parsers(sub)
 
     rec = sub.add_parser("recover", help="rebuild a readable, indexed session from a truncated file")
     rec.add_argument("src", type=Path, metavar="IN.mcap")
@@ -257,6 +260,7 @@ _COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
     "table1": cmd_table1,
     "evaluate": cmd_evaluate,
     "table2": cmd_table2,
+    "robustness": cmd_robustness,
     "shadow": cmd_shadow,
     "dagger": cmd_dagger,
     "demo": cmd_live,

@@ -48,10 +48,21 @@ def positive_int(text: str) -> int:
 
 
 def seed_list(text: str) -> tuple[int, ...]:
+    """Seeds, comma-separated, with ranges: ``0,1,2``, ``0-9`` or ``0-4,10``."""
+    seeds_: list[int] = []
     try:
-        seeds = tuple(int(part) for part in text.split(",") if part.strip())
+        for part in (p.strip() for p in text.split(",") if p.strip()):
+            first, dash, last = part.partition("-")
+            if dash and first.strip():
+                low, high = int(first), int(last)
+                if high < low:
+                    raise ValueError(part)
+                seeds_ += range(low, high + 1)
+            else:
+                seeds_.append(int(part))
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected seeds like 0,1,2, got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"expected seeds like 0,1,2 or 0-9, got {text!r}") from None
+    seeds = tuple(seeds_)
     if not seeds or any(s < 0 for s in seeds):
         raise argparse.ArgumentTypeError(f"expected non-negative seeds like 0,1,2, got {text!r}")
     if len(set(seeds)) != len(seeds):

@@ -16,11 +16,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
+from app.experiments.demonstrations import record_demonstration
 from app.sim.disturbance import DisturbanceConfig
-from app.simulate import SimulateConfig, run_simulation
-from recorder.reader import read_session
+from app.sim.recipe import DemonstrationRecipe
 from trainer.config import PresetName, TrainConfig
 from trainer.features import InputSet
 from trainer.policies import ModelName
@@ -115,29 +113,9 @@ def make_demonstration(
     (:mod:`app.sim.disturbance`), so the demonstrations show recoveries; the recorded command is the
     demonstrator's own.
     """
+    recipe = DemonstrationRecipe("random", duration_s, DisturbanceConfig() if perturb else None)
     path = folder / f"demo-random-seed{seed}{'-perturbed' if perturb else ''}.mcap"
-    if not path.exists():
-        run_simulation(
-            SimulateConfig(
-                out=path,
-                scenario="random",
-                controller="expert",
-                duration_s=duration_s,
-                seed=seed,
-                session_name=f"demonstration set (random, seed {seed}{', perturbed' if perturb else ''})",
-                disturbance=DisturbanceConfig() if perturb else None,
-            )
-        )
-    arrays = read_session(path)
-    rows = arrays.truth_valid
-    distance = np.hypot(*(arrays.leader_pose[rows, :2] - arrays.chair_pose[rows, :2]).T)
-    return path, {
-        "ticks": float(len(arrays)),
-        "seconds": arrays.duration_s,
-        "distance_min_m": float(distance.min()),
-        "distance_max_m": float(distance.max()),
-        "distance_mean_m": float(distance.mean()),
-    }
+    return record_demonstration(folder, seed, recipe, path)
 
 
 def run_table1(config: Table1Config, on_run: Callable[[str], None] | None = None) -> dict[str, Any]:

@@ -26,6 +26,21 @@ stands for ``STAND_START_S`` (1 s), walks at ``WALK_SPEED_MPS`` (1.0 m/s) with `
 - ``line`` — ``LINE_LENGTH_M`` (30 m) straight along +x, from ``(s, 0)`` to ``(s+30, 0)``: 31 s of
   walking, 34 s in all.
 
+Three more pinned courses, the **unseen** ones (:data:`UNSEEN_COURSES`): what people really walk and
+neither the demonstrations (``random``) nor the paper's experiments show. They exist to judge a policy
+on paths it never learned from (``followme robustness``), so no demonstration, practice round or
+tuning run may use them:
+
+- ``weave`` — walking on while weaving from side to side, as through a crowd or round street
+  furniture: curvature ``WEAVE_CURVATURE_PER_M`` (0.45 m⁻¹ at the peak, a 2.2 m radius) varying as
+  a cosine of the distance walked with a ``WEAVE_WAVELENGTH_M`` (7 m) wavelength, so the heading
+  swings ±29° and the leader sways 1.1 m from side to side; 28 m (four waves) at 1.0 m/s.
+- ``stopgo`` — a street with crossings and shop windows: five straight walks of 2–6 m at 0.8–1.3 m/s,
+  each from standstill to standstill, with stops of 1–3 s between them and a gentle 20° bend in two.
+- ``spiral`` — a tightening curve, as round a roundabout or into a doorway off a path: the curvature
+  grows linearly from 1/8 to 1/2 m⁻¹ (radius 8 m to 2 m) over 18 m to the left at 0.9 m/s (a turn
+  of 322°), then 5 m straight on.
+
 Plus any path from a CSV file of ``t,x,y`` (:func:`app.sim.path.load_leader_csv`).
 """
 
@@ -50,6 +65,7 @@ __all__ = [
     "SQUARE_CORNER_PAUSE_S",
     "SQUARE_SIDE_M",
     "STAND_END_S",
+    "UNSEEN_COURSES",
     "STAND_START_S",
     "WALK_ACCEL_MPS2",
     "WALK_SPEED_MPS",
@@ -68,6 +84,11 @@ SQUARE_SIDE_M = 8.0
 SQUARE_CORNER_PAUSE_S = 1.0
 LINE_LENGTH_M = 30.0
 RANDOM_DURATION_S = 110.0
+WEAVE_WAVELENGTH_M = 7.0
+WEAVE_CURVATURE_PER_M = 0.45
+WEAVE_WAVES = 4
+_CURVE_STEP_M = 0.05
+"""Continuously curving courses are walked as arcs this long (curvature constant along each)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -178,6 +199,54 @@ def _line(start: float) -> LeaderPath:
     return b.build("line")
 
 
+def _curve(length: float, curvature: Callable[[float], float]) -> list[_Piece]:
+    """A curve of ``length`` whose curvature is ``curvature(s)`` at ``s`` metres, as short arcs."""
+    n = max(1, math.ceil(length / _CURVE_STEP_M))
+    step = length / n
+    return [_Piece(step, curvature((i + 0.5) * step)) for i in range(n)]
+
+
+def _weave(start: float) -> LeaderPath:
+    b = _PathBuilder(start, 0.0, 0.0)
+    b.stand(STAND_START_S)
+    wave = 2.0 * math.pi / WEAVE_WAVELENGTH_M
+    pieces = _curve(WEAVE_WAVES * WEAVE_WAVELENGTH_M, lambda s: WEAVE_CURVATURE_PER_M * math.cos(wave * s))
+    b.walk(pieces, WALK_SPEED_MPS, WALK_ACCEL_MPS2)
+    b.stand(STAND_END_S)
+    return b.build("weave")
+
+
+_STOPGO_WALKS: tuple[tuple[float, float, float, float], ...] = (
+    # (length m, speed m/s, bend over the walk in degrees, stop after it in s)
+    (4.0, 1.0, 0.0, 2.0),
+    (2.0, 0.8, 0.0, 1.0),
+    (6.0, 1.3, 20.0, 3.0),
+    (3.0, 0.9, 0.0, 1.5),
+    (5.0, 1.2, -20.0, 0.0),
+)
+
+
+def _stopgo(start: float) -> LeaderPath:
+    b = _PathBuilder(start, 0.0, 0.0)
+    b.stand(STAND_START_S)
+    for length, speed, bend_deg, stop_s in _STOPGO_WALKS:
+        b.walk([_Piece(length, math.radians(bend_deg) / length)], speed, WALK_ACCEL_MPS2)
+        if stop_s > 0.0:
+            b.stand(stop_s)
+    b.stand(STAND_END_S)
+    return b.build("stopgo")
+
+
+def _spiral(start: float) -> LeaderPath:
+    b = _PathBuilder(start, 0.0, 0.0)
+    b.stand(STAND_START_S)
+    length, k0, k1 = 18.0, 1.0 / 8.0, 1.0 / 2.0
+    pieces = _curve(length, lambda s: k0 + (k1 - k0) * s / length) + [_Piece(5.0)]
+    b.walk(pieces, 0.9, WALK_ACCEL_MPS2)
+    b.stand(STAND_END_S)
+    return b.build("spiral")
+
+
 def _random(rng: np.random.Generator, duration_s: float, start: float) -> LeaderPath:
     """Forward / left / right / stop segments with human-like speed and curvature ramps."""
     dt = PATH_SAMPLE_DT_S
@@ -236,11 +305,20 @@ def _corners(rng: np.random.Generator, duration_s: float, start: float) -> Leade
     return b.build("corners").with_duration(duration_s)
 
 
-_PINNED: dict[str, Callable[[float], LeaderPath]] = {"eight": _eight, "square": _square, "line": _line}
-SCENARIOS: tuple[str, ...] = ("corners", "eight", "line", "random", "square")
+_PINNED: dict[str, Callable[[float], LeaderPath]] = {
+    "eight": _eight,
+    "square": _square,
+    "line": _line,
+    "weave": _weave,
+    "stopgo": _stopgo,
+    "spiral": _spiral,
+}
+SCENARIOS: tuple[str, ...] = ("corners", "eight", "line", "random", "spiral", "square", "stopgo", "weave")
 """The built-in scenario names (any other spec must be a path to a ``.csv`` file)."""
 GENERATED_SCENARIOS: tuple[str, ...] = ("corners", "random")
 """Scenarios drawn from the seed, as long as asked; the others are fixed courses."""
+UNSEEN_COURSES: tuple[str, ...] = ("weave", "stopgo", "spiral")
+"""Courses kept for judging a policy on paths it never learned from: never a demonstration's."""
 
 
 def make_leader_path(

@@ -1,0 +1,144 @@
+"""``followme robustness``: the recipe measured over many demonstration sets and unseen courses."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from app.cli_common import EXIT_OK, BadInputError, add_json, emit, positive_float, positive_int, seed_list
+
+
+def _rows(text: str) -> tuple[tuple[str, str], ...]:
+    """``lstm-RA,mlp-RA,svm-RA``: model-inputs pairs."""
+    rows = []
+    for part in (p.strip() for p in text.split(",") if p.strip()):
+        model, _, inputs = part.partition("-")
+        if model not in ("mlp", "lstm", "svm") or inputs not in ("R", "A", "RA"):
+            raise argparse.ArgumentTypeError(f"expected models like lstm-RA,mlp-RA,svm-RA, got {part!r}")
+        rows.append((model, inputs))
+    if not rows or len(set(rows)) != len(rows):
+        raise argparse.ArgumentTypeError(f"expected distinct models like lstm-RA,svm-RA, got {text!r}")
+    return tuple(rows)
+
+
+def _courses(text: str) -> tuple[str, ...]:
+    from app.sim.scenarios import GENERATED_SCENARIOS, SCENARIOS
+
+    if text.strip().lower() == "none":
+        return ()
+    names = tuple(p.strip() for p in text.split(",") if p.strip())
+    bad = [n for n in names if n not in SCENARIOS or n in GENERATED_SCENARIOS]
+    if not names or bad or len(set(names)) != len(names):
+        fixed = ", ".join(n for n in SCENARIOS if n not in GENERATED_SCENARIOS)
+        raise argparse.ArgumentTypeError(
+            f"expected distinct fixed courses among {fixed} (or none), got {text!r}"
+        )
+    return names
+
+
+def add_parsers(sub: Any) -> None:
+    """Add ``robustness`` to the ``followme`` subparsers."""
+    rb = sub.add_parser(
+        "robustness",
+        help="measure the recipe over many demonstration sets, training seeds and unseen courses",
+        description="Record N independent demonstration sets with the recipe a user follows, train each "
+        "model on each once per training seed, let every policy, the demonstrator and the baseline drive "
+        "the paper's three experiments and unseen courses (weave, stop-and-go, a tightening spiral), and "
+        "report pass rates and median / worst figures per course; figures of the worst runs go in "
+        "DIR/worst. Writes DIR/robustness.md and robustness.json; reuses what DIR already holds.",
+    )
+    rb.add_argument("--out", type=Path, required=True, metavar="DIR")
+    rb.add_argument(
+        "--demo-seeds",
+        type=seed_list,
+        default=tuple(range(10)),
+        metavar="0-9",
+        help="one demonstration set per seed, on its own chair's radios (default 0-9)",
+    )
+    rb.add_argument("--train-seeds", type=seed_list, default=(0, 1, 2), metavar="0,1,2")
+    rb.add_argument(
+        "--models", type=_rows, default=(("lstm", "RA"), ("mlp", "RA"), ("svm", "RA")), metavar="lstm-RA,..."
+    )
+    rb.add_argument("--experiments", type=_courses, default=("eight", "square", "line"), metavar="eight,...")
+    rb.add_argument(
+        "--unseen",
+        type=_courses,
+        default=("weave", "stopgo", "spiral"),
+        metavar="weave,stopgo,spiral",
+        help="courses judged against the demonstrator (never part of a demonstration)",
+    )
+    rb.add_argument("--sim-seed", type=int, default=1000, metavar="N", help="simulation seed of every run")
+    rb.add_argument(
+        "--radios",
+        choices=["demonstrations", "other"],
+        default="demonstrations",
+        help="drive on each set's own radios (default) or on another chair's",
+    )
+    rb.add_argument(
+        "--demo-duration", type=positive_float, default=None, metavar="SECONDS", help="default: the recipe's"
+    )
+    rb.add_argument("--plain", action="store_true", help="record the sets without the recipe's disturbance")
+    rb.add_argument(
+        "--workers", type=positive_int, default=None, help="worker processes (default: the cores)"
+    )
+    rb.add_argument("--epochs", type=positive_int, default=None, help="cap on epochs (quick looks)")
+    add_json(rb)
+
+
+def cmd_robustness(args: argparse.Namespace) -> int:
+    import os
+    from dataclasses import replace
+
+    from app.experiments.robustness import RobustnessConfig, run_robustness
+    from app.experiments.robustness_report import format_report
+    from app.sim.recipe import DEFAULT_RECIPE
+
+    if args.out.exists() and not args.out.is_dir():
+        raise BadInputError(f"{args.out} exists and is not a directory")
+    recipe = DEFAULT_RECIPE
+    if args.demo_duration is not None:
+        recipe = replace(recipe, duration_s=args.demo_duration)
+    if args.plain:
+        recipe = replace(recipe, disturbance=None)
+    try:
+        config = RobustnessConfig(
+            out=args.out,
+            demo_seeds=args.demo_seeds,
+            train_seeds=args.train_seeds,
+            rows=args.models,
+            experiments=args.experiments,
+            unseen=args.unseen,
+            sim_seed=args.sim_seed,
+            recipe=recipe,
+            epochs=args.epochs,
+            radios=args.radios,
+            workers=args.workers or os.cpu_count() or 1,
+        )
+    except ValueError as exc:
+        raise BadInputError(str(exc)) from exc
+    from tqdm import tqdm
+
+    with tqdm(leave=False, disable=None, unit="job") as bar:
+
+        def step(label: str) -> None:
+            bar.set_description(label)
+            bar.update(1)
+
+        report = run_robustness(config, on_step=step)
+    summary = {
+        "out": str(args.out),
+        "report": str(args.out / "robustness.md"),
+        "seconds": report["seconds"],
+        "rows": {
+            label: {k: v for k, v in row.items() if k != "per_policy"}
+            for label, row in report["rows"].items()
+        },
+        "references": report["references"],
+        "figures": report["figures"],
+    }
+    emit(args, summary, format_report(report) + f"\nwrote {args.out / 'robustness.md'} and robustness.json")
+    return EXIT_OK
+
+
+__all__ = ["add_parsers", "cmd_robustness"]

@@ -1,0 +1,287 @@
+"""Robustness over demonstration sets: does the recipe give a policy that follows, whatever the demo?
+
+One demonstration set, one training seed and one run per course is an anecdote: the same recipe gives
+a policy that keeps its leader on one set and loses it on the next. ``followme robustness`` measures
+the recipe, not a lucky set:
+
+1. it records N independent demonstration sets with the recipe a user follows
+   (:data:`app.sim.recipe.DEFAULT_RECIPE`, one per demonstration seed, each on its own chair's radios);
+2. trains every model on each set once per training seed, with the trainer's defaults;
+3. lets every policy, the synthetic demonstrator and the hand-tuned baseline drive the paper's three
+   experiments and the unseen courses (:data:`app.sim.scenarios.UNSEEN_COURSES`: weaving, stop and go,
+   a tightening curve), on the radios of the set's chair (or another chair's, ``radios="other"``);
+4. judges every policy by the goal's criteria (:mod:`app.experiments.robustness_report`) and reports
+   pass rates and distributions (median and worst per cell), with figures of the worst runs.
+
+Tuning and judging stay apart by seeds: the demonstration seeds and the simulation seed are
+arguments, and ``docs/results.md`` says which were used to tune the recipe and which to judge it.
+
+Every demonstration, checkpoint and run is a file under ``out`` and is reused when present, so an
+interrupted study resumes; the work runs in a pool of worker processes (one torch thread each).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from collections.abc import Callable, Iterable
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field, replace
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any, Literal, TypeVar
+
+from app.experiments.table2 import EXPERIMENTS, Row, row_label
+from app.sim.recipe import DEFAULT_RECIPE, DemonstrationRecipe
+from app.sim.scenarios import UNSEEN_COURSES
+from trainer.config import PresetName
+
+RadiosName = Literal["demonstrations", "other"]
+OTHER_CHAIR_OFFSET = 10_000
+"""``radios="other"``: set ``s`` is driven on the radios of hardware seed ``s + 10000``: another chair
+of the same kind, with its own device biases, noise levels and angle offsets."""
+
+ROWS: tuple[Row, ...] = (("lstm", "RA"), ("mlp", "RA"), ("svm", "RA"))
+REFERENCES: tuple[str, ...] = ("expert", "baseline")
+
+T = TypeVar("T")
+
+
+@dataclass(frozen=True)
+class RobustnessConfig:
+    """One study: which sets, which training seeds, which models, where it is driven and judged."""
+
+    out: Path
+    demo_seeds: tuple[int, ...] = tuple(range(10))
+    train_seeds: tuple[int, ...] = (0, 1, 2)
+    rows: tuple[Row, ...] = ROWS
+    experiments: tuple[str, ...] = EXPERIMENTS
+    unseen: tuple[str, ...] = UNSEEN_COURSES
+    sim_seed: int = 1000
+    """The simulation seed of every run (the radios' noise draws); the paths are fixed courses."""
+    recipe: DemonstrationRecipe = field(default_factory=lambda: DEFAULT_RECIPE)
+    preset: PresetName = "default"
+    epochs: int | None = None
+    """Caps the torch models' epochs (tests and quick looks); ``None``: the preset's."""
+    test_fraction: float = 0.05
+    """Held back from training, as ``followme table2`` does: a policy that drives learns from nearly all."""
+    radios: RadiosName = "demonstrations"
+    workers: int = field(default_factory=lambda: os.cpu_count() or 1)
+    worst_figures: int = 2
+    """Figures of this many worst runs per model."""
+
+    def __post_init__(self) -> None:
+        if not self.demo_seeds or not self.train_seeds or not self.rows:
+            raise ValueError("a study needs demonstration seeds, training seeds and at least one model")
+        for name, seeds in (("demo", self.demo_seeds), ("train", self.train_seeds)):
+            if len(set(seeds)) != len(seeds):
+                raise ValueError(f"{name} seeds repeat: {list(seeds)}")
+        if not self.experiments and not self.unseen:
+            raise ValueError("a study needs at least one course")
+        if self.radios not in ("demonstrations", "other"):
+            raise ValueError(f"radios must be demonstrations or other, got {self.radios!r}")
+        if self.workers < 1:
+            raise ValueError(f"workers must be >= 1, got {self.workers}")
+
+    @property
+    def courses(self) -> tuple[str, ...]:
+        return (*self.experiments, *self.unseen)
+
+    def hardware_seed(self, demo_seed: int) -> int:
+        """The radios a set's runs use: its own chair's, or another chair's."""
+        return demo_seed if self.radios == "demonstrations" else demo_seed + OTHER_CHAIR_OFFSET
+
+
+# -- the jobs (module level: they run in worker processes) ------------------------------------------------
+
+
+def _record_job(folder: Path, seed: int, recipe: DemonstrationRecipe) -> dict[str, Any]:
+    from app.experiments.demonstrations import record_demonstration
+
+    path, stats = record_demonstration(folder, seed, recipe)
+    return {"path": str(path), **stats}
+
+
+@dataclass(frozen=True)
+class _TrainJob:
+    demo: Path
+    row: Row
+    seed: int
+    path: Path
+    preset: PresetName
+    epochs: int | None
+    test_fraction: float
+
+
+def _train_job(job: _TrainJob) -> dict[str, Any]:
+    from trainer.checkpoint import save_checkpoint
+    from trainer.config import TrainConfig
+    from trainer.train import train
+
+    if not (job.path / "checkpoint.json").exists():
+        config = TrainConfig(
+            model=job.row[0],
+            inputs=job.row[1],
+            preset=job.preset,
+            seed=job.seed,
+            epochs=job.epochs,
+            test_fraction=job.test_fraction,
+        )
+        save_checkpoint(train([job.demo], config, threads=1), job.path, overwrite=True)
+    metrics = json.loads((job.path / "checkpoint.json").read_text())["metrics"]
+    return {"path": str(job.path), "seconds": metrics.get("seconds"), "epochs_run": metrics.get("epochs_run")}
+
+
+@dataclass(frozen=True)
+class _DriveJob:
+    controller: str
+    label: str
+    course: str
+    sim_seed: int
+    hardware_seed: int
+    target_distance_m: float
+    folder: Path
+
+
+def _drive_job(job: _DriveJob) -> dict[str, Any]:
+    from app.evaluation.runner import EvaluateConfig, evaluate
+
+    summary = job.folder / f"{job.label}-{job.course}.json"
+    if summary.exists():
+        return dict(json.loads(summary.read_text()))
+    result = evaluate(
+        EvaluateConfig(
+            controller=job.controller,
+            scenario=job.course,
+            out=job.folder,
+            seeds=(job.sim_seed,),
+            hardware_seed=job.hardware_seed,
+            target_distance_m=job.target_distance_m,
+            label=job.label,
+            figures=False,
+            overwrite=True,
+        )
+    )
+    run = result.runs[0]
+    record = {"session": str(run.session), **run.metrics.as_dict()}
+    summary.write_text(json.dumps(record) + "\n")
+    return record
+
+
+def _init_worker() -> None:
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+
+# -- the study ---------------------------------------------------------------------------------------------
+
+
+def run_robustness(config: RobustnessConfig, on_step: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Record, train, drive and judge; write ``robustness.json``, ``robustness.md`` and figures."""
+    from app.experiments.robustness_report import build_report, draw_worst, format_report
+
+    started = time.perf_counter()
+    out = config.out
+    out.mkdir(parents=True, exist_ok=True)
+    seconds: dict[str, float] = {}
+    context = get_context("spawn")
+    with ProcessPoolExecutor(config.workers, mp_context=context, initializer=_init_worker) as pool:
+
+        def parallel(label: str, jobs: Iterable[tuple[Callable[..., T], tuple[Any, ...]]]) -> list[T]:
+            t0 = time.perf_counter()
+            futures = [pool.submit(fn, *args) for fn, args in jobs]
+            results = []
+            for k, future in enumerate(futures):
+                results.append(future.result())
+                if on_step is not None:
+                    on_step(f"{label} {k + 1}/{len(futures)}")
+            seconds[label] = time.perf_counter() - t0
+            return results
+
+        demos = dict(
+            zip(
+                config.demo_seeds,
+                parallel(
+                    "record",
+                    ((_record_job, (out / "demos", seed, config.recipe)) for seed in config.demo_seeds),
+                ),
+                strict=True,
+            )
+        )
+        policies = [
+            (seed, row, train_seed, out / "policies" / f"demo{seed}" / f"{row_label(row)}-train{train_seed}")
+            for seed in config.demo_seeds
+            for row in config.rows
+            for train_seed in config.train_seeds
+        ]
+        trained = parallel(
+            "train",
+            (
+                (
+                    _train_job,
+                    (
+                        _TrainJob(
+                            Path(demos[seed]["path"]),
+                            row,
+                            train_seed,
+                            path,
+                            config.preset,
+                            config.epochs,
+                            config.test_fraction,
+                        ),
+                    ),
+                )
+                for seed, row, train_seed, path in policies
+            ),
+        )
+        drives = [
+            (seed, f"{row_label(row)}-train{train_seed}", str(path))
+            for seed, row, train_seed, path in policies
+        ]
+        drives += [(seed, name, name) for seed in config.demo_seeds for name in REFERENCES]
+        radios = "radios" if config.radios == "demonstrations" else "other-radios"
+        keys = [(seed, label, course) for seed, label, _ in drives for course in config.courses]
+        runs = parallel(
+            "drive",
+            (
+                (
+                    _drive_job,
+                    (
+                        _DriveJob(
+                            controller,
+                            label,
+                            course,
+                            config.sim_seed,
+                            config.hardware_seed(seed),
+                            demos[seed]["distance_mean_m"],
+                            out / "runs" / radios / f"demo{seed}",
+                        ),
+                    ),
+                )
+                for seed, label, controller in drives
+                for course in config.courses
+            ),
+        )
+    metrics: dict[int, dict[str, dict[str, dict[str, Any]]]] = {}
+    for (seed, label, course), record in zip(keys, runs, strict=True):
+        metrics.setdefault(seed, {}).setdefault(label, {})[course] = record
+    report = build_report(config, demos, trained, metrics)
+    t0 = time.perf_counter()
+    report["figures"] = draw_worst(config, report, metrics)
+    seconds["figures"] = time.perf_counter() - t0
+    seconds["total"] = time.perf_counter() - started
+    report["seconds"] = seconds
+    (out / "robustness.json").write_text(json.dumps(report, indent=2, default=str) + "\n")
+    (out / "robustness.md").write_text(format_report(report))
+    return report
+
+
+def config_dict(config: RobustnessConfig) -> dict[str, Any]:
+    """The study's settings, JSON-ready (stored in the report)."""
+    data = asdict(replace(config, out=Path(config.out)))
+    data["out"] = str(config.out)
+    data["recipe"] = {**data["recipe"], "described": config.recipe.describe()}
+    return data
+
+
+__all__ = ["OTHER_CHAIR_OFFSET", "REFERENCES", "ROWS", "RobustnessConfig", "config_dict", "run_robustness"]

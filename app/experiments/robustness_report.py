@@ -1,0 +1,300 @@
+"""Judging a robustness study: the goal's criteria per policy, pass rates, distributions, worst runs.
+
+A policy (one demonstration set, one training seed) **passes** when it does all of this:
+
+- on the paper's experiments, at or below the paper's Table II for LSTM-RA (:data:`PAPER_LIMITS`):
+  angle MAE ≤ 4.41° / 7.72° / 1.18° and distance MAE ≤ 0.23 / 0.28 / 0.27 m (eight, square, line);
+- on each unseen course, within ``1.5 × + 1°`` of the demonstrator's angle MAE and ``1.2 × + 0.1 m`` of
+  its distance MAE, the demonstrator driving the same course on the same radios (:data:`UNSEEN_SLACK`);
+- never closer than 0.5 m to the leader, and never a tick stopped by the safety layer (a lost leader, a
+  stale radio, a non-finite command);
+- smoother than the hand-tuned baseline on the same radios: lower RMS acceleration and lower RMS jerk,
+  each averaged over the courses.
+
+A demonstration set passes when the majority of its training seeds give a passing policy: one set is
+what a user records, the training seed is an accident of the run.
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+from collections import Counter
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from app.experiments.table2 import row_label
+
+if TYPE_CHECKING:
+    from app.experiments.robustness import RobustnessConfig
+
+PAPER_LIMITS: dict[str, tuple[float, float]] = {
+    "eight": (4.41, 0.23),
+    "square": (7.72, 0.28),
+    "line": (1.18, 0.27),
+}
+"""The paper's Table II, LSTM-RA: (angle MAE °, distance MAE m) per experiment."""
+UNSEEN_SLACK = ((1.5, 1.0), (1.2, 0.1))
+"""On an unseen course: angle ≤ 1.5 × the demonstrator's + 1°, distance ≤ 1.2 × its + 0.1 m."""
+MIN_DISTANCE_M = 0.5
+
+Metrics = dict[str, Any]
+
+
+def judge(
+    policy: dict[str, Metrics],
+    expert: dict[str, Metrics],
+    baseline: dict[str, Metrics],
+    experiments: tuple[str, ...],
+    unseen: tuple[str, ...],
+) -> dict[str, dict[str, Any]]:
+    """Every criterion for one policy: name -> ``{"passed", "value", "limit"}``."""
+    checks: dict[str, dict[str, Any]] = {}
+
+    def check(name: str, value: float | None, limit: float) -> None:
+        number = math.inf if value is None else float(value)
+        checks[name] = {"passed": number <= limit, "value": value, "limit": limit}
+
+    for course in experiments:
+        if course in PAPER_LIMITS:
+            angle, distance = PAPER_LIMITS[course]
+            check(f"{course} angle", policy[course]["angle_mae_deg"], angle)
+            check(f"{course} distance", policy[course]["distance_mae_m"], distance)
+    (a_factor, a_plus), (d_factor, d_plus) = UNSEEN_SLACK
+    for course in unseen:
+        check(
+            f"{course} angle",
+            policy[course]["angle_mae_deg"],
+            a_factor * expert[course]["angle_mae_deg"] + a_plus,
+        )
+        check(
+            f"{course} distance",
+            policy[course]["distance_mae_m"],
+            d_factor * expert[course]["distance_mae_m"] + d_plus,
+        )
+    courses = (*experiments, *unseen)
+    closest = min(_number(policy[c]["min_distance_m"], -math.inf) for c in courses)
+    checks["closest"] = {"passed": closest >= MIN_DISTANCE_M, "value": closest, "limit": MIN_DISTANCE_M}
+    check("safety stops", sum(int(policy[c]["safety_stop_ticks"]) for c in courses), 0)
+    for key, name in (("accel_rms", "acceleration"), ("jerk_rms", "jerk")):
+        mine = statistics.fmean(_number(policy[c][key], math.inf) for c in courses)
+        theirs = statistics.fmean(_number(baseline[c][key], math.inf) for c in courses)
+        checks[f"smoother {name}"] = {"passed": mine < theirs, "value": mine, "limit": theirs}
+    return checks
+
+
+def _number(value: Any, missing: float) -> float:
+    return missing if value is None else float(value)
+
+
+def _spread(values: list[float], worst: str = "max") -> dict[str, float]:
+    finite = [v for v in values if v is not None and math.isfinite(v)]
+    if not finite:
+        return {"median": math.nan, "worst": math.nan}
+    return {"median": statistics.median(finite), "worst": max(finite) if worst == "max" else min(finite)}
+
+
+def build_report(
+    config: RobustnessConfig,
+    demos: dict[int, dict[str, Any]],
+    trained: list[dict[str, Any]],
+    metrics: dict[int, dict[str, dict[str, Metrics]]],
+) -> dict[str, Any]:
+    """Judge every policy and summarise per model and per course."""
+    from app.experiments.robustness import config_dict
+
+    rows: dict[str, Any] = {}
+    for row in config.rows:
+        label = row_label(row)
+        policies: list[dict[str, Any]] = []
+        for seed in config.demo_seeds:
+            for train_seed in config.train_seeds:
+                runs = metrics[seed][f"{label}-train{train_seed}"]
+                checks = judge(
+                    runs,
+                    metrics[seed]["expert"],
+                    metrics[seed]["baseline"],
+                    config.experiments,
+                    config.unseen,
+                )
+                policies.append(
+                    {
+                        "demo_seed": seed,
+                        "train_seed": train_seed,
+                        "passed": all(c["passed"] for c in checks.values()),
+                        "failed": [name for name, c in checks.items() if not c["passed"]],
+                        "checks": checks,
+                        "runs": runs,
+                    }
+                )
+        sets_passed = sum(
+            sum(p["passed"] for p in policies if p["demo_seed"] == seed) * 2 > len(config.train_seeds)
+            for seed in config.demo_seeds
+        )
+        failures = Counter(name for p in policies for name in p["failed"])
+        rows[label] = {
+            "policies": len(policies),
+            "policies_passed": sum(p["passed"] for p in policies),
+            "sets": len(config.demo_seeds),
+            "sets_passed": sets_passed,
+            "failures": dict(failures.most_common()),
+            "cells": _cells(config.courses, [p["runs"] for p in policies]),
+            "per_policy": policies,
+        }
+    references = {
+        name: _cells(config.courses, [metrics[seed][name] for seed in config.demo_seeds])
+        for name in ("expert", "baseline")
+    }
+    train_seconds = [t["seconds"] for t in trained if t.get("seconds") is not None]
+    return {
+        "config": config_dict(config),
+        "limits": {
+            "paper": {k: list(v) for k, v in PAPER_LIMITS.items()},
+            "unseen_slack": [list(s) for s in UNSEEN_SLACK],
+            "min_distance_m": MIN_DISTANCE_M,
+        },
+        "demonstrations": {str(seed): demo for seed, demo in demos.items()},
+        "training_seconds": _spread(train_seconds),
+        "rows": rows,
+        "references": references,
+    }
+
+
+def _cells(courses: tuple[str, ...], runs: list[dict[str, Metrics]]) -> dict[str, Any]:
+    return {
+        course: {
+            "angle_mae_deg": _spread([r[course]["angle_mae_deg"] for r in runs]),
+            "distance_mae_m": _spread([r[course]["distance_mae_m"] for r in runs]),
+            "min_distance_m": _spread([r[course]["min_distance_m"] for r in runs], worst="min"),
+            "jerk_rms": _spread([r[course]["jerk_rms"] for r in runs]),
+            "safety_stop_runs": sum(int(r[course]["safety_stop_ticks"]) > 0 for r in runs),
+        }
+        for course in courses
+    }
+
+
+def _badness(check: dict[str, Any]) -> float:
+    value, limit = check["value"], check["limit"]
+    if value is None:
+        return math.inf
+    return float(value) / limit if limit > 0 else float(value)
+
+
+def draw_worst(
+    config: RobustnessConfig, report: dict[str, Any], metrics: dict[int, dict[str, dict[str, Metrics]]]
+) -> list[str]:
+    """Figures of each model's worst runs (the largest value-to-limit ratio of a per-course check)."""
+    from app.evaluation.figures import run_figure
+    from app.evaluation.metrics import run_series
+    from recorder.reader import read_session
+
+    folder = config.out / "worst"
+    folder.mkdir(parents=True, exist_ok=True)
+    drawn = []
+    for label, row in report["rows"].items():
+        scored = []
+        for policy in row["per_policy"]:
+            for course in config.courses:
+                worst = max(_badness(policy["checks"][f"{course} {k}"]) for k in ("angle", "distance"))
+                scored.append((worst, policy, course))
+        scored.sort(key=lambda item: -item[0])
+        for _, policy, course in scored[: config.worst_figures]:
+            run = policy["runs"][course]
+            name = f"{label}-demo{policy['demo_seed']}-train{policy['train_seed']}-{course}"
+            figure = run_figure(
+                run_series(read_session(Path(run["session"]))),
+                folder / f"{name}.png",
+                title=f"{label}, demonstration set {policy['demo_seed']}, training seed "
+                f"{policy['train_seed']}, on {course}: {_f(run['angle_mae_deg'], 1)}° / "
+                f"{_f(run['distance_mae_m'], 2)} m",
+                target_distance_m=run["target_distance_m"],
+            )
+            drawn.append(str(figure))
+    return drawn
+
+
+def _f(value: float | None, digits: int) -> str:
+    return "-" if value is None or not math.isfinite(value) else f"{value:.{digits}f}"
+
+
+def format_report(report: dict[str, Any]) -> str:
+    """The study as Markdown: pass rates, the failures, and median / worst per course."""
+    cfg = report["config"]
+    courses = [*cfg["experiments"], *cfg["unseen"]]
+    lines = [
+        "# Robustness over demonstration sets",
+        "",
+        f"{len(cfg['demo_seeds'])} demonstration sets (seeds {_seeds(cfg['demo_seeds'])}), "
+        f"{cfg['recipe']['described']}; training seeds {_seeds(cfg['train_seeds'])}, preset "
+        f"`{cfg['preset']}`; every run on simulation seed {cfg['sim_seed']}, on the "
+        f"{'radios of the set' if cfg['radios'] == 'demonstrations' else 'radios of another chair'}. "
+        f"Study time {_f(report.get('seconds', {}).get('total'), 0)} s.",
+        "",
+        "| model | policies passing | sets passing | most failed criteria |",
+        "|---|---|---|---|",
+    ]
+    for label, row in report["rows"].items():
+        failures = ", ".join(f"{name} ({n})" for name, n in list(row["failures"].items())[:4]) or "none"
+        lines.append(
+            f"| {label} | {row['policies_passed']} / {row['policies']} "
+            f"| {row['sets_passed']} / {row['sets']} | {failures} |"
+        )
+    lines += [
+        "",
+        "Angle MAE ° and distance MAE m per course, median / worst over the runs "
+        "(paper's limits for the experiments; the unseen courses are judged against the demonstrator):",
+        "",
+        "| controller | " + " | ".join(courses) + " |",
+        "|---|" + "---|" * len(courses),
+    ]
+    tables = {**report["rows"], **report["references"]}
+    for label, entry in tables.items():
+        cells = entry.get("cells", entry)
+        lines.append(
+            f"| {label} | "
+            + " | ".join(
+                _median_worst(cells[c]["angle_mae_deg"], 2, "°")
+                + " · "
+                + _median_worst(cells[c]["distance_mae_m"], 3, " m")
+                for c in courses
+            )
+            + " |"
+        )
+    lines += ["", "Closest approach m (worst run) and runs with safety stops:", ""]
+    lines += ["| controller | " + " | ".join(courses) + " |", "|---|" + "---|" * len(courses)]
+    for label, entry in tables.items():
+        cells = entry.get("cells", entry)
+        lines.append(
+            f"| {label} | "
+            + " | ".join(
+                f"{_f(cells[c]['min_distance_m']['worst'], 2)} · {cells[c]['safety_stop_runs']}"
+                for c in courses
+            )
+            + " |"
+        )
+    if report.get("figures"):
+        lines += ["", "Worst runs:", ""] + [
+            f"- [{Path(p).name}](worst/{Path(p).name})" for p in report["figures"]
+        ]
+    return "\n".join(lines) + "\n"
+
+
+def _median_worst(spread: dict[str, float], digits: int, unit: str) -> str:
+    return f"{_f(spread['median'], digits)} / {_f(spread['worst'], digits)}{unit}"
+
+
+def _seeds(seeds: list[int]) -> str:
+    if len(seeds) > 2 and seeds == list(range(seeds[0], seeds[-1] + 1)):
+        return f"{seeds[0]}–{seeds[-1]}"
+    return ", ".join(map(str, seeds))
+
+
+__all__ = [
+    "MIN_DISTANCE_M",
+    "PAPER_LIMITS",
+    "UNSEEN_SLACK",
+    "build_report",
+    "draw_worst",
+    "format_report",
+    "judge",
+]

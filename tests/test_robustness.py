@@ -1,0 +1,157 @@
+"""The robustness study: unseen courses, the goal's criteria, and a small study end to end (CLI)."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from app.cli_common import seed_list
+from app.experiments.robustness_report import MIN_DISTANCE_M, PAPER_LIMITS, judge
+from app.sim.scenarios import UNSEEN_COURSES, make_leader_path
+
+
+def _course(name: str) -> dict[str, np.ndarray]:
+    t, x, y, h, v = make_leader_path(name, 0).arrays()
+    return {"t": t, "x": x, "y": y, "h": np.unwrap(h), "v": v}
+
+
+def test_weave_swings_both_ways_while_walking_on():
+    c = _course("weave")
+    assert np.degrees(c["h"]).max() == pytest.approx(28.7, abs=0.5)
+    assert np.degrees(c["h"]).min() == pytest.approx(-28.7, abs=0.5)
+    assert c["y"].max() - c["y"].min() == pytest.approx(1.09, abs=0.05)
+    assert c["x"][-1] - c["x"][0] > 25.0
+    assert c["v"].max() == pytest.approx(1.0)
+
+
+def test_stopgo_stops_four_times_between_walks():
+    c = _course("stopgo")
+    moving = c["v"] > 1e-6
+    starts = np.flatnonzero(moving[1:] & ~moving[:-1])
+    assert len(starts) == 5  # five walks, each from standstill
+    assert c["v"].max() == pytest.approx(1.3)
+
+
+def test_spiral_tightens():
+    c = _course("spiral")
+    dt = c["t"][1] - c["t"][0]
+    walking = c["v"] > 0.5
+    curvature = np.gradient(c["h"], dt)[walking] / c["v"][walking]
+    turning = curvature > 0.05
+    first, last = curvature[turning][:50].mean(), curvature[turning][-50:].mean()
+    assert first == pytest.approx(0.125, abs=0.03)
+    assert last == pytest.approx(0.5, abs=0.05)
+    assert np.degrees(c["h"][-1] - c["h"][0]) == pytest.approx(322.0, abs=2.0)
+
+
+def test_unseen_courses_are_not_demonstration_scenarios():
+    from app.sim.recipe import DEFAULT_RECIPE
+    from app.sim.scenarios import GENERATED_SCENARIOS
+
+    assert DEFAULT_RECIPE.scenario not in UNSEEN_COURSES
+    assert not set(UNSEEN_COURSES) & set(GENERATED_SCENARIOS)
+
+
+def test_seed_list_takes_ranges():
+    assert seed_list("0-3,7") == (0, 1, 2, 3, 7)
+    assert seed_list("5") == (5,)
+    for bad in ("3-1", "-1", "0,0", "a"):
+        with pytest.raises(Exception, match="seeds"):
+            seed_list(bad)
+
+
+def _metrics(angle: float, distance: float, **more: float) -> dict[str, float]:
+    return {
+        "angle_mae_deg": angle,
+        "distance_mae_m": distance,
+        "min_distance_m": more.get("closest", 1.0),
+        "safety_stop_ticks": more.get("stops", 0),
+        "accel_rms": more.get("accel", 0.2),
+        "jerk_rms": more.get("jerk", 1.5),
+    }
+
+
+def test_judge_applies_each_criterion():
+    experiments, unseen = ("eight", "square", "line"), ("weave",)
+    expert = {c: _metrics(2.0, 0.1) for c in (*experiments, *unseen)}
+    baseline = {c: _metrics(9.0, 0.5, accel=0.3, jerk=3.0) for c in (*experiments, *unseen)}
+    good = {c: _metrics(PAPER_LIMITS[c][0] - 0.01, PAPER_LIMITS[c][1] - 0.01) for c in experiments}
+    good["weave"] = _metrics(1.5 * 2.0 + 1.0 - 0.01, 1.2 * 0.1 + 0.1 - 0.001)
+    checks = judge(good, expert, baseline, experiments, unseen)
+    assert all(c["passed"] for c in checks.values()), checks
+    assert set(checks) == {
+        *(f"{c} {k}" for c in (*experiments, *unseen) for k in ("angle", "distance")),
+        "closest",
+        "safety stops",
+        "smoother acceleration",
+        "smoother jerk",
+    }
+
+    def failed(policy: dict[str, dict[str, float]]) -> list[str]:
+        return [n for n, c in judge(policy, expert, baseline, experiments, unseen).items() if not c["passed"]]
+
+    assert failed({**good, "square": _metrics(7.73, 0.1)}) == ["square angle"]
+    assert failed({**good, "weave": _metrics(4.1, 0.1)}) == ["weave angle"]
+    assert failed({**good, "line": _metrics(1.0, 0.1, closest=MIN_DISTANCE_M - 0.01)}) == ["closest"]
+    assert failed({**good, "eight": _metrics(4.0, 0.1, stops=3)}) == ["safety stops"]
+    assert failed({**good, "eight": _metrics(4.0, 0.1, jerk=20.0)}) == ["smoother jerk"]
+    missing = judge({**good, "line": {**good["line"], "angle_mae_deg": None}}, expert, baseline, experiments, unseen)
+    assert not missing["line angle"]["passed"]
+
+
+def test_a_small_study_end_to_end(tmp_path: Path):
+    """Two short sets, one training seed, one experiment and one unseen course, through the CLI."""
+    out = tmp_path / "study"
+    command = [
+        sys.executable, "-m", "followme", "robustness", "--out", str(out), "--demo-seeds", "3-4",
+        "--train-seeds", "0", "--models", "lstm-RA,mlp-RA", "--experiments", "line", "--unseen", "stopgo",
+        "--demo-duration", "30", "--epochs", "2", "--workers", "2", "--json",
+    ]  # fmt: skip
+    done = subprocess.run(command, capture_output=True, text=True, timeout=600, check=False)
+    assert done.returncode == 0, done.stderr
+    summary = json.loads(done.stdout)
+    assert set(summary["rows"]) == {"lstm-RA", "mlp-RA"}
+    for row in summary["rows"].values():
+        assert row["policies"] == 2 and row["sets"] == 2
+        assert 0 <= row["policies_passed"] <= 2
+        assert set(row["cells"]) == {"line", "stopgo"}
+        assert math.isfinite(row["cells"]["line"]["angle_mae_deg"]["median"])
+    report = json.loads((out / "robustness.json").read_text())
+    for label, row in report["rows"].items():
+        per_policy = row["per_policy"]
+        assert sum(p["passed"] for p in per_policy) == row["policies_passed"]
+        for policy in per_policy:
+            assert policy["passed"] == (not policy["failed"])
+            assert Path(policy["runs"]["line"]["session"]).exists()
+        assert label in (out / "robustness.md").read_text()
+    assert set(report["references"]) == {"expert", "baseline"}
+    assert summary["figures"] and all(Path(f).exists() for f in summary["figures"])
+    # The sets were recorded on their own radios.
+    from recorder.reader import read_session
+
+    run = report["rows"]["lstm-RA"]["per_policy"][0]
+    session = read_session(Path(run["runs"]["line"]["session"]))
+    assert json.loads(session.metadata["simulator"])["hardware_seed"] == run["demo_seed"]
+    # A second run reuses every demonstration, checkpoint and run.
+    again = subprocess.run(command, capture_output=True, text=True, timeout=120, check=False)
+    assert again.returncode == 0, again.stderr
+    assert json.loads(again.stdout)["rows"]["lstm-RA"]["cells"] == summary["rows"]["lstm-RA"]["cells"]
+    assert json.loads(again.stdout)["seconds"]["train"] < summary["seconds"]["train"]
+
+
+def test_bad_arguments_exit_2(tmp_path: Path):
+    for extra in (["--models", "cnn-RA"], ["--unseen", "random"], ["--demo-seeds", "2-1"]):
+        done = subprocess.run(
+            [sys.executable, "-m", "followme", "robustness", "--out", str(tmp_path / "x"), *extra],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            check=False,
+        )
+        assert done.returncode == 2, (extra, done.stderr)
