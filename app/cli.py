@@ -108,7 +108,8 @@ def _build_parser() -> argparse.ArgumentParser:
         "train",
         help="train a policy on recorded sessions",
         description="Train an MLP, LSTM or SVM on the human-driven ticks of the sessions (manual, "
-        "shadow, interventions); prints train and test MSE and writes a checkpoint directory.",
+        "shadow, interventions); prints train and test MSE and what the demonstrations cover (with a "
+        "warning for each gap), and writes a checkpoint directory.",
     )
     tr.add_argument("sessions", type=Path, nargs="+", metavar="SESSION.mcap")
     tr.add_argument("--model", choices=["mlp", "lstm", "svm"], default="lstm")
@@ -248,6 +249,10 @@ def _cmd_train(args: argparse.Namespace) -> int:
         f"  demonstrations' mean following distance {result.mean_following_distance_m:.2f} m\n"
         f"  checkpoint: {path}"
     )
+    if result.coverage is not None:  # in the text; with --json in the object, and on stderr for a person
+        text += "\n" + result.coverage.describe()
+        if args.json:
+            print(result.coverage.describe(), file=sys.stderr)
     emit(args, payload, text)
     return EXIT_OK
 

@@ -5,11 +5,12 @@
 process, or with every core, training starves the loop; at nice +10 it still cost the loop ticks,
 see :func:`yield_cpu`). The child reports each epoch through a queue (epoch,
 losses, ETA), can be cancelled at the next batch, and ends with the checkpoint saved in the
-:class:`PolicyRegistry` or a message that says what went wrong (a bad session, too few pairs).
+:class:`PolicyRegistry` (with what its demonstrations covered, :mod:`trainer.coverage`) or a message that
+says what went wrong (a bad session, too few pairs).
 
 :class:`PolicyRegistry` is a folder with one checkpoint directory per trained policy and an
-``index.json`` listing name, time, sessions, settings and offline metrics, so any earlier policy can
-be picked again.
+``index.json`` listing name, time, sessions, settings, offline metrics and coverage, so any earlier
+policy can be picked again.
 """
 
 from __future__ import annotations
@@ -53,6 +54,9 @@ class RetrainStatus:
     """Pairs and weight per source (demonstration, intervention, policy) the policy was trained on."""
     excluded_ticks: int = 0
     """Ticks left out because a reviewer labelled them ``exclude`` (``followme review``)."""
+    coverage: dict[str, Any] = field(default_factory=dict)
+    """What the training pairs covered (``trainer.coverage.CoverageReport.as_dict``: the figures,
+    ``summary``, ``warnings``, ``notes``); empty until done."""
 
 
 def yield_cpu() -> str:
@@ -113,6 +117,7 @@ def _child(request: RetrainRequest, out: str, events: Any, cancel: Any) -> None:
                 "metrics": result.metrics(),
                 "by_source": by_source,
                 "excluded_ticks": excluded,
+                "coverage": result.coverage.as_dict() if result.coverage is not None else {},
             }
         )
     except Exception as exc:  # a bad session, too few pairs, a full disk: say it, do not crash the UI
@@ -170,6 +175,7 @@ class RetrainJob:
             s.state, s.checkpoint, s.metrics = "done", event["checkpoint"], event["metrics"]
             s.by_source = event.get("by_source", {})
             s.excluded_ticks = int(event.get("excluded_ticks", 0))
+            s.coverage = dict(event.get("coverage") or {})
             s.message = "trained"
         elif kind == "cancelled":
             s.state, s.message = "cancelled", "cancelled"
@@ -214,6 +220,7 @@ class PolicyRegistry:
             "metrics": status.metrics,
             "by_source": status.by_source,
             "excluded_ticks": status.excluded_ticks,
+            "coverage": status.coverage,
         }
         entries = [*self.entries(), entry]
         tmp = self.folder / "index.json.tmp"

@@ -138,3 +138,23 @@ def test_a_retrain_leaves_out_what_review_labels_exclude_and_says_so(demo: Path,
     assert status.state == "done", status.message
     assert 400 <= status.excluded_ticks <= 500  # the segment's human-driven ticks
     assert registry.add(request, status)["excluded_ticks"] == status.excluded_ticks
+
+
+def test_the_panel_shows_what_the_demonstrations_cover_and_its_warnings(demo: Path, tmp_path: Path) -> None:
+    from app.ui.retrain import coverage_text, result_text
+
+    registry = PolicyRegistry(tmp_path / "policies")
+    request = RetrainRequest(sessions=(str(demo),), model="mlp", epochs=2)
+    status = RetrainJob(request, registry.new_path("coverage")).wait(120)
+    assert status.state == "done", status.message
+    coverage = status.coverage
+    assert coverage["pairs"] > 0 and coverage["summary"].startswith(f"{coverage['seconds']:.0f} s of demo")
+    (short,) = [w for w in coverage["warnings"] if w.startswith("less than 60 s")]  # a 30 s demo
+    text = result_text(status, 0.0123, loaded=True)
+    assert text.startswith("Done: ") and "(the previous policy: 0.0123)" in text
+    assert "trained on" in text and f"**Coverage:** {coverage['summary']}." in text
+    assert f"- {short}" in text  # each warning on its own line of the message
+    assert all(f"- {note}" in text for note in coverage["notes"])
+    assert registry.add(request, status)["coverage"] == coverage
+    assert coverage_text({}) == ""  # a retrain from before the report: nothing to show
+    assert "No warnings." in coverage_text({"summary": "90 s", "warnings": [], "notes": []})

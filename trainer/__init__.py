@@ -7,6 +7,7 @@ The layers, lowest first (nothing imports a layer above it; ``trainer`` reads ``
 ``segments``       gaps and dropouts: where windows may not reach across
 ``dataset``        sessions → (window, human command) pairs; padding, drop report
 ``split``          chronological train / test split with a window's gap; the leaky random split
+``coverage``       what the training pairs cover (ranges, bearings, speeds, turns, stops), with warnings
 ``normalization``  per-feature / per-output standardisation fitted on training pairs
 ``policies``       the model families ``mlp``, ``lstm``, ``svm``: config, training, numpy inference
 ``config``         ``TrainConfig`` and the ``paper`` / ``default`` presets
@@ -30,6 +31,7 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     from trainer.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
     from trainer.config import OptimConfig, TrainConfig
+    from trainer.coverage import CoverageReport, coverage_report
     from trainer.dataset import Dataset, DatasetConfig, SessionReport, build_dataset
     from trainer.errors import CheckpointError, DatasetError, TrainerError, TrainingCancelledError
     from trainer.evaluate import evaluate_offline
@@ -44,6 +46,8 @@ _EXPORTS = {
     "save_checkpoint": "trainer.checkpoint",
     "OptimConfig": "trainer.config",
     "TrainConfig": "trainer.config",
+    "CoverageReport": "trainer.coverage",
+    "coverage_report": "trainer.coverage",
     "Dataset": "trainer.dataset",
     "DatasetConfig": "trainer.dataset",
     "SessionReport": "trainer.dataset",
@@ -76,6 +80,7 @@ def __getattr__(name: str) -> Any:
 __all__ = [
     "Checkpoint",
     "CheckpointError",
+    "CoverageReport",
     "Dataset",
     "DatasetConfig",
     "DatasetError",
@@ -92,6 +97,7 @@ __all__ = [
     "TrainerError",
     "TrainingCancelledError",
     "build_dataset",
+    "coverage_report",
     "evaluate_offline",
     "load_checkpoint",
     "save_checkpoint",

@@ -6,7 +6,7 @@ Layout (``docs/training.md`` lists every key)::
       checkpoint.json      format name + version, model family and config, input set, feature order,
                            window, dataset rules, normalization, tensor manifest, the full training
                            config, the training data summary (sessions, ticks, the demo's mean
-                           following distance) and the metrics
+                           following distance, what the demonstrations cover) and the metrics
       model.safetensors    the model's arrays (safetensors: a JSON header and raw little-endian data;
                            no pickle, nothing executable), float32 for the networks, float64 for the SVM
 
@@ -90,6 +90,13 @@ class Checkpoint:
         value = self.data.get("mean_true_following_distance_m")
         return float(value) if isinstance(value, int | float) else math.nan
 
+    @property
+    def coverage(self) -> dict[str, Any] | None:
+        """What the training pairs covered (``CoverageReport.as_dict``); ``None`` for a checkpoint
+        written before the report existed."""
+        value = self.data.get("coverage")
+        return value if isinstance(value, dict) else None
+
     def predict(self, windows: npt.ArrayLike) -> npt.NDArray[np.float64]:
         """Raw feature windows ``(n, window, F)`` → ``(v, omega)``, unclipped (see ``ModelArtifact``)."""
         return self.artifact.predict(windows)
@@ -144,6 +151,9 @@ def save_checkpoint(
 def checkpoint_meta(result: TrainResult) -> dict[str, Any]:
     """The content of ``checkpoint.json`` for ``result``."""
     art = result.artifact
+    data = dict(result.data)
+    if result.coverage is not None:
+        data["coverage"] = result.coverage.as_dict()
     return {
         "format": FORMAT,
         "format_version": FORMAT_VERSION,
@@ -159,7 +169,7 @@ def checkpoint_meta(result: TrainResult) -> dict[str, Any]:
         "normalization": art.normalization.as_dict(),
         "tensors": {k: {"shape": list(v.shape), "dtype": str(v.dtype)} for k, v in art.tensors.items()},
         "train_config": result.config.as_dict(),
-        "data": _clean(result.data),
+        "data": _clean(data),
         "metrics": _clean(result.metrics()),
     }
 

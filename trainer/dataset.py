@@ -61,6 +61,7 @@ from trainer.features import (
     check_input_set,
     feature_matrix,
     following_distance,
+    leader_bearing,
     mounts_symmetric,
     true_following_distance,
     usable_mask,
@@ -181,6 +182,9 @@ class SessionData:
     """``(r1 + r2) / 2`` of each pair: the demonstrated following distance."""
     true_distance: F64
     """Ground-truth distance of each pair (NaN without ground truth)."""
+    bearing: F64
+    """The leader's bearing from the chair's heading at each pair, rad, + left (NaN without an angle;
+    :func:`trainer.features.leader_bearing`): what the coverage report describes, whatever the inputs."""
     report: SessionReport
     mirror_ok: bool | None
     """Radio mounts symmetric (see :func:`trainer.features.mounts_symmetric`); ``None``: unknown."""
@@ -368,6 +372,7 @@ def session_data(arrays: SessionArrays, config: DatasetConfig) -> SessionData:
         until_intervention_s=pairs.until_intervention_s[rows].copy(),
         distance=distance,
         true_distance=true_distance,
+        bearing=leader_bearing(arrays, rows),
         report=report,
         mirror_ok=mounts_symmetric(arrays.metadata),
     )

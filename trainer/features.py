@@ -140,6 +140,26 @@ def following_distance(arrays: SessionArrays, rows: npt.NDArray[np.int64]) -> F6
     return np.where(ok, r.mean(axis=1), np.nan)
 
 
+def leader_bearing(arrays: SessionArrays, rows: npt.NDArray[np.int64]) -> F64:
+    """The leader's bearing from the chair's heading at ``rows`` (rad, + left), NaN without an angle.
+
+    Each radio measures the tag's angle from its own boresight; adding the boresight's yaw (the
+    session's ``radio_mounts``, 0 when it does not say) turns it into an angle from the chair's
+    heading, and the mean over the radios whose angle is valid and finite is the bearing seen from
+    between them. With the radios 0.5 m apart and the leader 1 m or more away the two differ by a few
+    degrees at most, so the mean is the bearing to that precision (the baseline steers on the same
+    mean). Independent of the input set: an ``R`` policy's demonstrations still cover bearings.
+    """
+    mounts = radio_mounts(arrays.metadata)
+    yaw = np.zeros(2) if mounts is None or len(mounts) != 2 else np.array([m[2] for m in mounts])
+    angles = arrays.aoas[rows] + yaw[None, :]
+    ok = arrays.aoa_valid[rows] & np.isfinite(angles)
+    count = ok.sum(axis=1)
+    total = np.where(ok, angles, 0.0).sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(count > 0, total / np.maximum(count, 1), np.nan)
+
+
 def true_following_distance(arrays: SessionArrays, rows: npt.NDArray[np.int64]) -> F64:
     """Ground-truth chair-to-leader distance at ``rows`` (NaN where the session has no ground truth).
 
@@ -208,6 +228,7 @@ __all__ = [
     "check_input_set",
     "feature_matrix",
     "following_distance",
+    "leader_bearing",
     "mirror_features",
     "mirror_permutation",
     "mirror_targets",

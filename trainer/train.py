@@ -13,7 +13,8 @@ The steps, each in its own module:
 6. the fit (:mod:`trainer.fit_torch` for MLP and LSTM, :mod:`trainer.policies.svm.modeling_svm`);
 7. the figures, computed with the numpy inference the checkpoint and the policy use: train and test
    MSE in the original units of ``(v, omega)``, averaged over both outputs like the paper's Table I,
-   and the test MSE of the mean predictor (the training mean, always) for scale.
+   and the test MSE of the mean predictor (the training mean, always) for scale;
+8. what the training pairs cover, with a warning for each gap (:mod:`trainer.coverage`).
 
 The train MSE is over all training-time pairs (fitted and validation), without mirrored copies.
 """
@@ -33,6 +34,7 @@ import numpy as np
 
 from trainer.artifact import ModelArtifact, mse
 from trainer.config import TrainConfig
+from trainer.coverage import CoverageReport, coverage_report
 from trainer.dataset import Dataset, build_dataset, shared_hardware_seed
 from trainer.errors import DatasetError
 from trainer.features import mirror_features, mirror_targets
@@ -80,6 +82,8 @@ class TrainResult:
     data: dict[str, Any]
     """Sessions, pair counts, dropped ticks, the mean following distance of the training pairs."""
     fit_info: dict[str, Any] = field(default_factory=dict)
+    coverage: CoverageReport | None = None
+    """What the training pairs cover and what they leave out (:mod:`trainer.coverage`)."""
 
     @property
     def mean_following_distance_m(self) -> float:
@@ -131,6 +135,7 @@ class TrainResult:
             **self.metrics(),
             "mean_following_distance_m": _jsonable(self.mean_following_distance_m),
             "data": self.data,
+            "coverage": self.coverage.as_dict() if self.coverage is not None else None,
             "config": self.config.as_dict(),
         }
 
@@ -253,6 +258,7 @@ def train_on(
         mirrored=mirrored,
         data=data_summary(dataset, split, weights),
         fit_info=info,
+        coverage=coverage_report(dataset, split.train, mirrored=mirrored),
     )
 
 

@@ -1,8 +1,9 @@
 """Retrain panel: pick sessions, model, inputs and weighting; one button; progress; promote; pick again.
 
 Training runs in a child process (:mod:`app.retrain`), so the loop keeps its ticks. When it is done
-the new policy's offline test MSE is shown beside the current policy's, and it is loaded as the
-shadow candidate: it predicts beside the operator and cannot drive until "Promote to drive".
+the new policy's offline test MSE is shown beside the current policy's, with what its demonstrations
+cover and a warning for each gap (:mod:`trainer.coverage`), and it is loaded as the shadow candidate:
+it predicts beside the operator and cannot drive until "Promote to drive".
 Every policy trained is kept in the registry and can be loaded again from the list.
 """
 
@@ -16,7 +17,7 @@ from typing import Any
 import viser
 
 from app.live import LiveRuntime
-from app.retrain import RetrainRequest, todays_sessions
+from app.retrain import RetrainRequest, RetrainStatus, todays_sessions
 from recorder.labels import LabelsError, labels_path, load_labels
 from recorder.model import Mode
 
@@ -35,6 +36,42 @@ def sources_text(by_source: dict[str, Any]) -> str:
     intervention = used.get("intervention")
     if intervention is not None:
         text += f"; interventions carry {100 * float(intervention['weight_share']):.0f} % of the weight"
+    return text
+
+
+def coverage_text(coverage: dict[str, Any]) -> str:
+    """What the demonstrations cover, as markdown: the one-line summary, then each warning (what to
+    record before trusting the policy) and each note (a gap that left-right mirroring fills)."""
+    if not coverage:
+        return ""
+    text = f"**Coverage:** {coverage.get('summary', '')}."
+    if warnings := [str(w) for w in coverage.get("warnings") or []]:
+        text += "\n\n**Too narrow for the experiments:**\n\n" + "\n".join(f"- {w}" for w in warnings)
+    else:
+        text += " No warnings."
+    if notes := [str(n) for n in coverage.get("notes") or []]:
+        text += "\n\nNotes:\n\n" + "\n".join(f"- {n}" for n in notes)
+    return text
+
+
+def result_text(status: RetrainStatus, previous_mse: float | None, loaded: bool) -> str:
+    """The panel's message after a retrain: the new test MSE beside the previous policy's, whether it
+    was loaded, what it learned from, what review labels left out, and what its demonstrations cover."""
+    text = (
+        f"Done: `{Path(status.checkpoint).name}`, test MSE {_mse(status.metrics.get('test_mse'))} "
+        f"(the previous policy: {_mse(previous_mse)}). "
+        + (
+            "Loaded as the shadow candidate."
+            if loaded
+            else "Not loaded while the policy drives: leave autonomous, then load it from the list."
+        )
+    )
+    if sources := sources_text(status.by_source):
+        text += f" It was {sources}."
+    if status.excluded_ticks:
+        text += f" {status.excluded_ticks} ticks were left out by review labels (exclude)."
+    if coverage := coverage_text(status.coverage):
+        text += "\n\n" + coverage
     return text
 
 
@@ -173,23 +210,8 @@ class RetrainPanel:
             loss = f", loss {status.loss:.4f}" if status.loss is not None else ""
             self.message.content = f"{status.message}{loss}, about {status.eta_s:.0f} s left"
         elif status is not None and status.state == "done" and not self.message.content.startswith("Done"):
-            new = status.metrics.get("test_mse")
             loaded = self.runtime.policy_dir == Path(status.checkpoint)
-            self.message.content = (
-                f"Done: `{Path(status.checkpoint).name}`, test MSE {_mse(new)} "
-                f"(the previous policy: {_mse(self._previous_mse)}). "
-                + (
-                    "Loaded as the shadow candidate."
-                    if loaded
-                    else "Not loaded while the policy drives: leave autonomous, then load it from the list."
-                )
-            )
-            if sources := sources_text(status.by_source):
-                self.message.content += f" It was {sources}."
-            if status.excluded_ticks:
-                self.message.content += (
-                    f" {status.excluded_ticks} ticks were left out by review labels (exclude)."
-                )
+            self.message.content = result_text(status, self._previous_mse, loaded)
             self.refresh_policies()
         elif status is not None and status.state in ("failed", "cancelled"):
             self.message.content = f"**Retrain {status.state}:** {status.message}"
@@ -199,4 +221,11 @@ class RetrainPanel:
         self.refresh_sessions()
 
 
-__all__ = ["RetrainPanel", "current_test_mse", "session_label", "sources_text"]
+__all__ = [
+    "RetrainPanel",
+    "coverage_text",
+    "current_test_mse",
+    "result_text",
+    "session_label",
+    "sources_text",
+]
