@@ -43,6 +43,12 @@ def _common(p: argparse.ArgumentParser) -> None:
         help="simulated: with nobody holding the deadman the simulator's operator drives like the "
         "demonstrator, and takes over from a policy that errs (default: browser)",
     )
+    p.add_argument(
+        "--practice",
+        action="store_true",
+        help='start with "Practice recoveries" on: in manual and shadow the chair drifts a little while '
+        "you drive (inside the safety limits), so the demonstrations show how to recover",
+    )
 
 
 def add_parsers(sub: Any) -> None:
@@ -115,6 +121,7 @@ def cmd_live(args: argparse.Namespace) -> int:
             policies=args.policies,
             policy=args.policy,
             operator=args.operator,
+            practice=args.practice,
         )
     except ValueError as exc:
         raise BadInputError(str(exc)) from None

@@ -37,10 +37,12 @@ from app.clock import Clock, RealTimeClock
 from app.controllers.base import Controller
 from app.controllers.baseline import BaselineConfig, BaselineController
 from app.devices.hardware import Hardware
+from app.disturbance import DisturbanceConfig
 from app.evaluation.shadow import ShadowTracker, TimedController
 from app.loop import ControlLoop, LoopStats, TickSink
 from app.operators import FirstOf
 from app.ports import Base, HumanSource, UwbSource
+from app.practice import PracticeRecoveries
 from app.recording import RecordingControl, free_path, timestamped_stem
 from app.replay_buffer import TickRing
 from app.retrain import PolicyRegistry, RetrainJob, RetrainRequest, RetrainStatus
@@ -48,6 +50,7 @@ from app.safety import SafetyConfig, SafetyLayer
 from app.sim.demonstrator import Demonstrator, DemonstratorConfig
 from app.sim.geometry import RadioMount
 from app.sim.operator import SimulatedOperator
+from app.sim.seeding import Stream, stream_rng
 from app.sim.takeover import TakeoverConfig, TakeoverSupervisor
 from app.sim.world import SimBase, SimConfig, SimUwbSource, SimWorld
 from app.teleop import TeleopHub
@@ -118,6 +121,11 @@ class LiveConfig:
     operator: str = "browser"
     """``browser``: only people in browsers drive. ``simulated`` (simulator only): the simulated
     operator (:mod:`app.sim.operator`) drives when nobody holds the deadman, and supervises policies."""
+    practice: bool = False
+    """Start with "practice recoveries" on (``--practice``): the operator's command in manual and
+    shadow gets a small disturbance before the safety layer (:mod:`app.practice`)."""
+    practice_disturbance: DisturbanceConfig = field(default_factory=DisturbanceConfig)
+    """Its size and pace (the simulator's DART defaults); seeded from ``seed``."""
 
     def __post_init__(self) -> None:
         if self.uwb not in ("sim", "serial"):
@@ -197,7 +205,14 @@ class LiveRuntime:
             ground_truth=self.world if config.uwb == "sim" else None,
             safety=SafetyLayer(config.safety),
             mode=Mode.MANUAL,
+            practice=PracticeRecoveries(
+                config.practice_disturbance, stream_rng(config.seed, Stream.PRACTICE)
+            ),
         )
+        if config.practice:
+            self.loop.request_practice(True)  # on from the first tick, with its event
+        self.practice_requested = config.practice
+        """What the operator last asked for (the loop applies it on its next tick)."""
         self.loop.stats = LoopStats(lateness_window=LATENESS_WINDOW)
         if self.hardware is not None and self.hardware.base is not None:
             self.hardware.base.on_estop = self.estop  # the chair's own button latches ours too
@@ -263,6 +278,12 @@ class LiveRuntime:
 
     def reset_estop(self) -> None:
         self.loop.reset_estop()
+
+    def set_practice(self, on: bool) -> None:
+        """Switch "practice recoveries" on or off (on the loop's next tick; repeats are ignored)."""
+        if on != self.practice_requested:
+            self.practice_requested = on
+            self.loop.request_practice(on)
 
     def request_mode(self, mode: Mode) -> None:
         """Raises ``ValueError`` when the mode needs a policy and none is loaded, or it is a candidate."""
@@ -356,6 +377,7 @@ class LiveRuntime:
             **({"sensor_model": json.dumps(asdict(self.sim_config.sensor))} if cfg.uwb == "sim" else {}),
             "safety": json.dumps(asdict(cfg.safety)),
             "baseline_gains": json.dumps(asdict(cfg.baseline)),
+            **({"practice": self.loop.practice.describe()} if self.practice_requested else {}),
             **({"policy": self.policy_name} if self.policy_name else {}),
         }
 

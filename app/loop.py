@@ -2,8 +2,13 @@
 
 Each tick, on the loop's own thread::
 
-    clock.tick ─► radios.read ─► operator.latest ─► controller.step ─► arbiter ─► safety ─► base.apply
-                                                                                     └─► sinks (recorder, UI)
+    clock.tick ─► radios.read ─► operator.latest ─► controller.step ─► arbiter ─► practice
+        ─► safety ─► base.apply
+                 └─► sinks (recorder, UI)
+
+``practice`` (:mod:`app.practice`, off unless asked for) adds a small disturbance to the operator's
+command in ``manual`` and ``shadow``, before the safety layer, so that every limit and stop bounds it;
+the tick records the operator's command as it came and what was applied.
 
 Everything of the tick (observation, the operator's and the controller's commands, what was applied,
 mode, flags, events, ground truth in simulation) becomes one :class:`~recorder.model.Tick` under one
@@ -32,6 +37,7 @@ from app.arbiter import Arbiter
 from app.clock import Clock
 from app.controllers.base import Controller
 from app.ports import Base, GroundTruthSource, HumanSource, UwbSource
+from app.practice import PracticeRecoveries
 from app.safety import SafetyInput, SafetyLayer
 from recorder.model import STOP, Command, Event, EventKind, Mode, Observation, Tick, TickFlag
 
@@ -111,6 +117,7 @@ class ControlLoop:
         safety: SafetyLayer | None = None,
         arbiter: Arbiter | None = None,
         mode: Mode = Mode.MANUAL,
+        practice: PracticeRecoveries | None = None,
     ) -> None:
         self.clock = clock
         self.uwb = uwb
@@ -119,6 +126,8 @@ class ControlLoop:
         self.ground_truth_source = ground_truth
         self.safety = safety or SafetyLayer()
         self.arbiter = arbiter or Arbiter(mode=Mode.MANUAL)
+        self.practice = practice or PracticeRecoveries()
+        """"Practice recoveries" (off until :meth:`request_practice`); read ``practice.enabled`` anywhere."""
         self._policy = policy
         self._baseline = baseline
         self._sinks: list[TickSink] = []
@@ -171,6 +180,10 @@ class ControlLoop:
             return ()
 
         self._requests.put(swap)
+
+    def request_practice(self, on: bool) -> None:
+        """Switch "practice recoveries" on or off on the next tick (a ``practice_on`` / ``_off`` event)."""
+        self._requests.put(lambda: self.practice.set_enabled(on))
 
     def estop(self, reason: str = "operator") -> None:
         """Latch the e-stop now (acts on the very next tick). Any thread."""
@@ -280,10 +293,21 @@ class ControlLoop:
 
         selection = self.arbiter.select(human_cmd, human_age, controller_cmd)
         events.extend(selection.events)
+        requested = selection.command
+        if self.practice.enabled:  # before the safety layer, so that its limits and stops bound it
+            requested = self.practice.perturb(
+                requested,
+                now,
+                mode=mode,
+                human_drives=selection.human_drives,
+                intervention=selection.intervention,
+                human_fresh=human_age <= self.safety.config.watchdog_s,
+                estopped=self.safety.estopped,
+            )
         uwb_fresh = observation.is_fresh(self.safety.config.uwb_max_age_s)
         safe = self.safety.filter(
             SafetyInput(
-                selection.command,
+                requested,
                 selection.human_drives,
                 human_age,
                 uwb_fresh,

@@ -181,6 +181,9 @@ class EventKind(enum.Enum):
     SINK_ERROR = "sink_error"
     LEADER_LOST = "leader_lost"
     LEADER_FOUND = "leader_found"
+    PRACTICE_ON = "practice_on"
+    """"Practice recoveries" switched on (live loop); the detail is its sizes as JSON."""
+    PRACTICE_OFF = "practice_off"
 
 
 @dataclass(frozen=True, slots=True)

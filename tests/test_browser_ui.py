@@ -315,3 +315,18 @@ def test_end_to_end_demo_retrain_shadow_autonomous_takeover_weighted_retrain(
         assert sources["demonstration"]["weight_share"] == pytest.approx(0.5)
         page.get_by_text("interventions carry").wait_for(timeout=5_000)
         page.close()
+
+
+def test_the_practice_checkbox_switches_practice_recoveries(browser: Any, tmp_path: Path) -> None:
+    with live_chair(tmp_path) as ui:
+        page, frame = _open_ui(browser, ui)
+        page.get_by_text("The chair drifts a little while you drive").wait_for(timeout=5_000)
+        box = page.get_by_role("checkbox", name="Practice recoveries")
+        assert not box.is_checked() and not ui.runtime.loop.practice.enabled  # off by default
+        box.check()
+        assert wait_until(lambda: ui.runtime.loop.practice.enabled, 5.0)
+        page.get_by_text("Practice recoveries on").wait_for(timeout=5_000)  # the status panel
+        frame.locator("#mode").filter(has_text="manual · practice").wait_for(timeout=5_000)
+        box.uncheck()
+        assert wait_until(lambda: not ui.runtime.loop.practice.enabled, 5.0)
+        page.close()

@@ -177,7 +177,7 @@
     ui.driver.textContent = s.driver ? (state.youDrive ? "you hold the controls" : `${s.driver} drives`) : "nobody drives";
     ui.take.hidden = !s.driver || state.youDrive;
     ui.applied.textContent = `${s.applied[0].toFixed(2)} m/s · ${s.applied[1].toFixed(2)} rad/s`;
-    ui.mode.textContent = s.mode;
+    ui.mode.textContent = s.practice ? `${s.mode} · practice` : s.mode;
     ui.safety.textContent = s.flags.length ? s.flags.join(", ").toLowerCase() : "ok";
     ui.estop.classList.toggle("latched", !!s.estop);
     const rtt = median(state.rtts);

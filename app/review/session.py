@@ -146,6 +146,8 @@ _EVENT_TEXT = {
     "resume": "resume",
     "leader_lost": "leader lost",
     "leader_found": "leader found",
+    "practice_on": "practice recoveries on",
+    "practice_off": "practice recoveries off",
 }
 
 

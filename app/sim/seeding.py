@@ -27,6 +27,8 @@ class Stream(enum.IntEnum):
     RADIO_1 = 1
     RADIO_2 = 2
     DISTURBANCE = 3
+    PRACTICE = 4
+    """The live loop's "Practice recoveries" disturbance (:mod:`app.practice`)."""
 
 
 def stream_rng(seed: int, stream: Stream | int) -> np.random.Generator:

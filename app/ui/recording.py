@@ -1,4 +1,9 @@
-"""Recording panel: session name, operator notes, start / stop, and this run's sessions."""
+"""Recording panel: session name, operator notes, practice recoveries, start / stop, this run's sessions.
+
+"Practice recoveries" (off by default, ``--practice`` starts it on) makes the chair drift a little
+while the operator drives in manual or shadow (:mod:`app.practice`, inside the safety layer's limits),
+so the demonstrations recorded show how to correct a drift, as the simulator's perturbed ones do.
+"""
 
 from __future__ import annotations
 
@@ -10,10 +15,18 @@ import viser
 
 from app.recording import RecordingControl
 
+PRACTICE_LABEL = "Practice recoveries"
+PRACTICE_HINT = "The chair drifts a little while you drive; correct it, and the policy learns how to recover."
+
 
 class RecordingPanel:
     def __init__(
-        self, server: viser.ViserServer, recording: RecordingControl, save_last: Callable[[str], Path]
+        self,
+        server: viser.ViserServer,
+        recording: RecordingControl,
+        save_last: Callable[[str], Path],
+        set_practice: Callable[[bool], None] | None = None,
+        practice_on: bool = False,
     ) -> None:
         self.recording = recording
         self._save_last = save_last
@@ -21,6 +34,10 @@ class RecordingPanel:
         with gui.add_folder("Recording"):
             self.name = gui.add_text("Session name", initial_value="")
             self.notes = gui.add_text("Notes", initial_value="", multiline=True)
+            self.practice = gui.add_checkbox(
+                PRACTICE_LABEL, initial_value=practice_on, disabled=set_practice is None, hint=PRACTICE_HINT
+            )
+            self.practice_hint = gui.add_markdown(f"_{PRACTICE_HINT}_")
             self.button = gui.add_button("Start recording", color="green", icon=viser.Icon.PLAYER_RECORD)
             self.save_last = gui.add_button(
                 "Save the last 60 s", hint="Nobody pressed record? Keep it anyway"
@@ -30,6 +47,8 @@ class RecordingPanel:
         self.button.on_click(lambda _: self._toggle())
         self.save_last.on_click(lambda _: self._on_save_last())
         self.notes.on_update(lambda _: self.recording.set_notes(self.notes.value))
+        if set_practice is not None:
+            self.practice.on_update(lambda _: set_practice(bool(self.practice.value)))
 
     def _toggle(self) -> None:
         try:
@@ -74,4 +93,4 @@ class RecordingPanel:
             self._refresh()
 
 
-__all__ = ["RecordingPanel"]
+__all__ = ["PRACTICE_HINT", "PRACTICE_LABEL", "RecordingPanel"]

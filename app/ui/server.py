@@ -90,7 +90,9 @@ class LiveUI:
         self.status = StatusPanel(server, runtime, self.state)
         self.shadow = ShadowPanel(server, runtime)
         self.retrain = RetrainPanel(server, runtime)
-        self.recording = RecordingPanel(server, runtime.recording, runtime.save_last)
+        self.recording = RecordingPanel(
+            server, runtime.recording, runtime.save_last, runtime.set_practice, runtime.practice_requested
+        )
         self.plots = PlotsPanel(server, self.state)
         self.scene = ScenePanel(
             server, self.state, runtime.mounts, fresh_s=runtime.config.safety.uwb_max_age_s
@@ -123,6 +125,7 @@ class LiveUI:
             "flags": flag_names(tick.flags) if tick else [],
             "takeover": loop.arbiter.takeover,
             "recording": self.runtime.recording.recording,
+            "practice": loop.practice.enabled,
         }
 
     def start(self) -> None:

@@ -60,9 +60,27 @@ def status_markdown(runtime: LiveRuntime, state: LiveState) -> str:
         f"**Applied** v {applied.v:+.2f} m/s, ω {applied.omega:+.2f} rad/s",
         "**Safety** " + (", ".join(n.lower().replace("_", " ") for n in flags) if flags else "ok"),
         "**Recording** " + (f"● {rec.elapsed_s:.0f} s, {rec.ticks} ticks" if rec.recording else "off"),
+        *practice_rows(runtime),
         *hardware_rows(runtime),
     ]
     return "  \n".join(rows)
+
+
+def practice_rows(runtime: LiveRuntime) -> list[str]:
+    """While "practice recoveries" is on: that it is, its size, and the drift now (or why it rests)."""
+    loop = runtime.loop
+    practice = loop.practice
+    if not practice.enabled:
+        return []
+    cfg = practice.config
+    size = f"±{cfg.speed_std_mps:.2f} m/s, ±{cfg.yaw_rate_std_rps:.2f} rad/s"
+    if loop.safety.estopped:
+        now = "paused (e-stop)"
+    elif not loop.mode.human_drives:
+        now = f"paused ({loop.mode.name.lower()})"
+    else:
+        now = f"drift now v {practice.process.speed:+.2f} m/s, ω {practice.process.yaw_rate:+.2f} rad/s"
+    return [f"**Practice recoveries** on ({size}): {now}"]
 
 
 def hardware_rows(runtime: LiveRuntime) -> list[str]:
@@ -113,4 +131,4 @@ class StatusPanel:
         self.text.content = status_markdown(self.runtime, self.state)
 
 
-__all__ = ["SAFETY_FLAGS", "StatusPanel", "flag_names", "hardware_rows", "status_markdown"]
+__all__ = ["SAFETY_FLAGS", "StatusPanel", "flag_names", "hardware_rows", "practice_rows", "status_markdown"]
