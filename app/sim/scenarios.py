@@ -65,8 +65,8 @@ __all__ = [
     "SQUARE_CORNER_PAUSE_S",
     "SQUARE_SIDE_M",
     "STAND_END_S",
-    "UNSEEN_COURSES",
     "STAND_START_S",
+    "UNSEEN_COURSES",
     "WALK_ACCEL_MPS2",
     "WALK_SPEED_MPS",
     "LeaderPath",
@@ -241,29 +241,68 @@ def _spiral(start: float) -> LeaderPath:
     b = _PathBuilder(start, 0.0, 0.0)
     b.stand(STAND_START_S)
     length, k0, k1 = 18.0, 1.0 / 8.0, 1.0 / 2.0
-    pieces = _curve(length, lambda s: k0 + (k1 - k0) * s / length) + [_Piece(5.0)]
+    pieces = [*_curve(length, lambda s: k0 + (k1 - k0) * s / length), _Piece(5.0)]
     b.walk(pieces, 0.9, WALK_ACCEL_MPS2)
     b.stand(STAND_END_S)
     return b.build("spiral")
 
 
-def _random(rng: np.random.Generator, duration_s: float, start: float) -> LeaderPath:
-    """Forward / left / right / stop segments with human-like speed and curvature ramps."""
+@dataclass(frozen=True, slots=True)
+class _Style:
+    """How a generated walk draws its segments."""
+
+    name: str
+    arc_deg: tuple[float, float]
+    radius_m: tuple[float, float]
+    corners: bool
+    """Also stop and turn on the spot (a junction, a doorway) between segments."""
+
+
+_PAPER_STYLE = _Style("random", (30.0, 120.0), (2.0, 5.0), corners=False)
+_WALK_STYLE = _Style("walk", (30.0, 300.0), (1.5, 6.0), corners=True)
+
+
+def _random(
+    rng: np.random.Generator, duration_s: float, start: float, style: _Style = _PAPER_STYLE
+) -> LeaderPath:
+    """Forward / left / right / stop (/ corner) segments with human-like speed and curvature ramps."""
     dt = PATH_SAMPLE_DT_S
     accel, brake, curvature_rate = 0.8, 1.0, 0.5
     x, y, h, v, k = start, 0.0, 0.0, 0.0, 0.0
     xs, ys, hs, vs = [x], [y], [h], [v]
     n_total = round(duration_s / dt)
     kind = "forward"
+
+    def append() -> None:
+        xs.append(x)
+        ys.append(y)
+        hs.append(math.atan2(math.sin(h), math.cos(h)))
+        vs.append(v)
+
     while len(xs) <= n_total:
-        if kind == "forward":
+        if kind == "corner":  # brake to a stop, then turn on the spot
+            while v > 0.0 and len(xs) <= n_total:
+                v = max(v - brake * dt, 0.0)
+                x += v * math.cos(h) * dt
+                y += v * math.sin(h) * dt
+                append()
+            k = 0.0
+            turn = math.radians(rng.uniform(45.0, 135.0)) * (1.0 if rng.random() < 0.5 else -1.0)
+            n = round(rng.uniform(1.0, 2.0) / dt)
+            for _ in range(n):
+                if len(xs) > n_total:
+                    break
+                h += turn / n
+                append()
+            v_goal, k_goal, seg_s = 0.0, 0.0, 0.0
+        elif kind == "forward":
             v_goal, k_goal, seg_s = rng.uniform(0.5, 1.4), 0.0, rng.uniform(2.0, 6.0)
         elif kind == "stop":
             v_goal, k_goal, seg_s = 0.0, 0.0, rng.uniform(1.0, 3.0)
         else:
             v_goal = rng.uniform(0.5, 1.2)
-            radius = rng.uniform(2.0, 5.0)
-            angle = rng.uniform(math.radians(30.0), math.radians(120.0))
+            radius = rng.uniform(*style.radius_m)
+            angle = rng.uniform(math.radians(style.arc_deg[0]), math.radians(style.arc_deg[1]))
             k_goal = (1.0 if kind == "left" else -1.0) / radius
             seg_s = angle * radius / v_goal
         for _ in range(round(seg_s / dt)):
@@ -275,19 +314,28 @@ def _random(rng: np.random.Generator, duration_s: float, start: float) -> Leader
             h += v * k * dt
             x += v * math.cos(h) * dt
             y += v * math.sin(h) * dt
-            xs.append(x)
-            ys.append(y)
-            hs.append(math.atan2(math.sin(h), math.cos(h)))
-            vs.append(v)
+            append()
         u = rng.random()
-        choices = ("forward", "left", "right") if kind == "stop" else ("forward", "left", "right", "stop")
-        weights = (0.4, 0.3, 0.3) if kind == "stop" else (0.3, 0.225, 0.225, 0.25)
+        standing = kind in ("stop", "corner")
+        choices: tuple[str, ...]
+        weights: tuple[float, ...]
+        if style.corners:
+            choices = ("forward", "left", "right", "corner") + (() if standing else ("stop",))
+            weights = (0.35, 0.25, 0.25, 0.15) if standing else (0.25, 0.2, 0.2, 0.2, 0.15)
+        else:
+            choices = ("forward", "left", "right") if standing else ("forward", "left", "right", "stop")
+            weights = (0.4, 0.3, 0.3) if standing else (0.3, 0.225, 0.225, 0.25)
         kind = choices[-1]
         for name, cumulative in zip(choices, np.cumsum(weights), strict=True):
             if u < cumulative:
                 kind = name
                 break
-    return LeaderPath.from_samples("random", xs, ys, heading=hs, speed=vs, sample_dt=dt)
+    return LeaderPath.from_samples(style.name, xs, ys, heading=hs, speed=vs, sample_dt=dt)
+
+
+def _walk(rng: np.random.Generator, duration_s: float, start: float) -> LeaderPath:
+    """``random`` widened to what a person walks when asked to show the chair how to follow."""
+    return _random(rng, duration_s, start, _WALK_STYLE)
 
 
 def _corners(rng: np.random.Generator, duration_s: float, start: float) -> LeaderPath:
@@ -313,9 +361,19 @@ _PINNED: dict[str, Callable[[float], LeaderPath]] = {
     "stopgo": _stopgo,
     "spiral": _spiral,
 }
-SCENARIOS: tuple[str, ...] = ("corners", "eight", "line", "random", "spiral", "square", "stopgo", "weave")
+SCENARIOS: tuple[str, ...] = (
+    "corners",
+    "eight",
+    "line",
+    "random",
+    "spiral",
+    "square",
+    "stopgo",
+    "walk",
+    "weave",
+)
 """The built-in scenario names (any other spec must be a path to a ``.csv`` file)."""
-GENERATED_SCENARIOS: tuple[str, ...] = ("corners", "random")
+GENERATED_SCENARIOS: tuple[str, ...] = ("corners", "random", "walk")
 """Scenarios drawn from the seed, as long as asked; the others are fixed courses."""
 UNSEEN_COURSES: tuple[str, ...] = ("weave", "stopgo", "spiral")
 """Courses kept for judging a policy on paths it never learned from: never a demonstration's."""
@@ -343,7 +401,7 @@ def make_leader_path(
         path = load_leader_csv(key)
     elif key.lower() in GENERATED_SCENARIOS:
         rng = stream_rng(seed, Stream.SCENARIO)
-        make = _random if key.lower() == "random" else _corners
+        make = {"random": _random, "corners": _corners, "walk": _walk}[key.lower()]
         return make(rng, RANDOM_DURATION_S if duration_s is None else duration_s, start_distance_m)
     elif key.lower() in _PINNED:
         path = _PINNED[key.lower()](start_distance_m)
