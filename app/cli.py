@@ -77,7 +77,8 @@ def _build_parser() -> argparse.ArgumentParser:
         type=positive_float,
         default=None,
         metavar="SECONDS",
-        help="session length (default: the scenario's own length; 110 s for random)",
+        help="session length (default: the scenario's own length; for demonstrations on random, the "
+        "recipe's 110 s)",
     )
     sim.add_argument("--seed", type=non_negative_int, default=0)
     sim.add_argument("--out", type=Path, required=True, metavar="FILE.mcap")
@@ -91,11 +92,16 @@ def _build_parser() -> argparse.ArgumentParser:
         metavar="GAINS.json",
         help="the baseline controller's gains as a JSON object (default: the built-in gains)",
     )
-    sim.add_argument(
+    disturbance = sim.add_mutually_exclusive_group()
+    disturbance.add_argument(
         "--perturb",
         action="store_true",
         help="DART-style demonstrations: the chair executes the command plus a small random disturbance "
-        "(the recorded command stays the demonstrator's), so the demonstrations show recoveries",
+        "(the recorded command stays the demonstrator's), so the demonstrations show recoveries; the "
+        "default for --controller expert (the recommended recipe)",
+    )
+    disturbance.add_argument(
+        "--plain", action="store_true", help="no disturbance (the default for --controller baseline)"
     )
     sim.add_argument("--overwrite", action="store_true", help="replace FILE if it exists")
     add_json(sim)
@@ -167,12 +173,22 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     target = args.out.with_name(f".{args.out.name}.new") if args.out.exists() else args.out
     target.unlink(missing_ok=True)
     from app.sim.disturbance import DisturbanceConfig
+    from app.sim.recipe import DEFAULT_RECIPE
 
+    demonstrating = args.controller == "expert"
+    disturbance = None
+    if args.perturb:
+        disturbance = DEFAULT_RECIPE.disturbance or DisturbanceConfig()
+    elif demonstrating and not args.plain:
+        disturbance = DEFAULT_RECIPE.disturbance
+    duration = args.duration
+    if duration is None and demonstrating and args.scenario == DEFAULT_RECIPE.scenario:
+        duration = DEFAULT_RECIPE.duration_s
     config = SimulateConfig(
         scenario=args.scenario,
-        disturbance=DisturbanceConfig() if args.perturb else None,
+        disturbance=disturbance,
         controller=args.controller,
-        duration_s=args.duration,
+        duration_s=duration,
         seed=args.seed,
         out=target,
         realtime=args.realtime,

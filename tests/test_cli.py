@@ -245,3 +245,29 @@ def test_ctrl_c_ends_a_realtime_recording_and_keeps_it(tmp_path: Path):
     assert "interrupted, kept what was recorded" in stdout
     info = one_json_object(followme("info", str(out), "--json").stdout)
     assert 50 < info["tick_count"] < 34 * 50
+
+
+def test_simulated_demonstrations_follow_the_recipe_unless_told_otherwise(tmp_path: Path):
+    """``--controller expert`` records the recommended recipe (perturbed, the recipe's length on
+    random); ``--plain`` records none; the baseline is never disturbed unless ``--perturb`` says so."""
+    from app.sim.recipe import DEFAULT_RECIPE
+    from recorder.reader import read_summary
+
+    def metadata(name: str, *args: str) -> dict[str, str]:
+        out = tmp_path / f"{name}.mcap"
+        done = followme("simulate", "--out", str(out), *args)
+        assert done.returncode == 0, done.stderr
+        return read_summary(out).metadata
+
+    recipe = metadata("recipe", "--scenario", "random", "--duration", "3")
+    assert recipe["controller"] == "expert"
+    assert ("disturbance" in recipe) == DEFAULT_RECIPE.perturbed
+    assert "disturbance" not in metadata("plain", "--scenario", "line", "--duration", "3", "--plain")
+    assert "disturbance" not in metadata(
+        "base", "--scenario", "line", "--duration", "3", "--controller", "baseline"
+    )
+    perturbed = metadata(
+        "bp", "--scenario", "line", "--duration", "3", "--controller", "baseline", "--perturb"
+    )
+    assert "disturbance" in perturbed
+    assert followme("simulate", "--out", str(tmp_path / "x.mcap"), "--perturb", "--plain").returncode == 2

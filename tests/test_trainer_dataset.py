@@ -310,3 +310,45 @@ def test_a_loop_recording_gives_exactly_its_intervention_ticks(tmp_path: Path) -
     assert ds.intervention.all()
     report = ds.sessions[0].report
     assert report.dropped["not_human_driven"] == 600 - len(flagged)
+
+
+def test_a_label_lead_pairs_each_observation_with_the_command_that_answered_it() -> None:
+    """``label_lead_s``: the label is the operator's command 8 ticks later, never across a gap, an
+    unlabelled stretch or a change from demonstration to intervention; every tick still counted once."""
+    ticks, expected, interventions = mixed_mode_ticks()
+    ticks = [
+        make_tick(
+            t.index,
+            mode=t.mode,
+            human=Command(0.01 * t.index, -0.002 * t.index) if t.human is not None and t.human.v else t.human,
+            human_age_s=t.human_age_s,
+            intervention=t.index in interventions,
+        )
+        if t.human is not None and math.isfinite(t.human.v)
+        else t
+        for t in ticks
+    ]
+    gap_after = 60  # a skipped tick: a gap between rows 60 and 61
+    ticks = [t for t in ticks if t.index != gap_after + 1]
+    path = write_ticks("lead.mcap", ticks)
+    plain = build_dataset([path], DatasetConfig(inputs="RA"))
+    led = build_dataset([path], DatasetConfig(inputs="RA", label_lead_s=0.16))
+    assert DatasetConfig(label_lead_s=0.16).lead_ticks == 8
+    row_index = {int(t.index): k for k, t in enumerate(ticks)}
+    human = {row_index[int(t.index)] for t in ticks if t.index in set(expected)}
+    source = {row_index[i]: (i in interventions) for i in expected if i in row_index}
+    gap_row = row_index[gap_after]
+    want = [
+        r
+        for r in plain.row.tolist()
+        if r + 8 in human and source[r + 8] == source[r] and not (r <= gap_row < r + 8)
+    ]
+    assert led.row.tolist() == want
+    for k, r in enumerate(led.row.tolist()):
+        t = ticks[r + 8]
+        assert led.target[k].tolist() == pytest.approx([t.human.v, t.human.omega])  # type: ignore[union-attr]
+    report = led.sessions[0].report
+    assert report.dropped["no_later_command"] == len(plain) - len(led) > 0
+    assert report.pairs + sum(report.dropped.values()) == report.ticks
+    with pytest.raises(ValueError, match="label_lead_s"):
+        DatasetConfig(label_lead_s=-0.1)

@@ -47,6 +47,11 @@ SplitName = Literal["chronological", "random"]
 OptimizerName = Literal["adam", "adamw"]
 LSTM_WINDOW = 100
 """The paper's window: 2 s at 50 Hz."""
+DEFAULT_LABEL_LEAD_S = 0.16
+"""The ``default`` preset pairs each observation with the operator's command 0.16 s (8 ticks) later:
+about a person's reaction time at a joystick. A policy that learns the person's answer without the
+person's delay answers sooner than they did; on demonstration sets it halved the angle error on the
+square and the line (``docs/results.md``, "Robustness over demonstration sets")."""
 
 
 @dataclass(frozen=True)
@@ -130,6 +135,9 @@ class TrainConfig:
     max_hold_s: float = 0.3
     gap_factor: float = 1.5
     """A stamp step over this many tick periods is a gap (see :mod:`trainer.segments`)."""
+    label_lead_s: float | None = None
+    """How long after its observation a pair's label is taken (``DatasetConfig.label_lead_s``);
+    ``None``: the preset's (``default``: :data:`DEFAULT_LABEL_LEAD_S`, ``paper``: 0)."""
     mlp: MLPConfig = field(default_factory=MLPConfig)
     lstm: LSTMConfig = field(default_factory=LSTMConfig)
     svm: SVMConfig | None = None
@@ -165,6 +173,11 @@ class TrainConfig:
             window=self.window if self.window is not None else (LSTM_WINDOW if self.model == "lstm" else 1),
             epochs=optim.max_epochs,
             mirror=self.mirror if self.mirror is not None else not paper,
+            label_lead_s=(
+                self.label_lead_s
+                if self.label_lead_s is not None
+                else (0.0 if paper else DEFAULT_LABEL_LEAD_S)
+            ),
             svm=self.svm or (PAPER_SVM if paper else DEFAULT_SVM),
             optim=optim,
         )
@@ -188,6 +201,7 @@ class TrainConfig:
             max_hold_s=r.max_hold_s,
             gap_factor=r.gap_factor,
             policy_pairs=r.weighting == "sirius",
+            label_lead_s=r.label_lead_s or 0.0,
         )
 
     def as_dict(self) -> dict[str, Any]:
@@ -219,6 +233,7 @@ class TrainConfig:
 
 
 __all__ = [
+    "DEFAULT_LABEL_LEAD_S",
     "DEFAULT_OPTIM",
     "DEFAULT_SVM",
     "LSTM_WINDOW",

@@ -72,7 +72,10 @@ from trainer.segments import continuity_breaks, segment_features
 
 LABEL_REASON = "excluded_by_label"
 """A candidate pair inside a segment labelled ``exclude``."""
-LEFT_OUT_REASONS = (*PAIR_REASONS, LABEL_REASON, *DROP_REASONS)
+LEAD_REASON = "no_later_command"
+"""With a label lead: no human command ``label_lead_s`` later in the same segment (the last moments of
+a stretch of human driving, before a gap, an end or the policy taking the controls back)."""
+LEFT_OUT_REASONS = (*PAIR_REASONS, LABEL_REASON, *DROP_REASONS, LEAD_REASON)
 
 F32 = npt.NDArray[np.float32]
 F64 = npt.NDArray[np.float64]
@@ -96,12 +99,16 @@ class DatasetConfig:
     """Also the policy's own autonomous ticks, labelled with its command (Sirius-style retraining)."""
     use_labels: bool = True
     """Leave out the ticks of segments labelled ``exclude`` in the session's labels file."""
+    label_lead_s: float = 0.0
+    """The pair's label is the operator's command this long after its tick: their answer to what the
+    radios showed, once their reaction time has passed. 0 pairs the command of the same tick (the
+    paper's pairing), which teaches the policy the person's delay as well as their answer."""
 
     def __post_init__(self) -> None:
         check_input_set(self.inputs)
         if not (isinstance(self.window, int) and self.window >= 1):
             raise ValueError(f"window must be an integer >= 1, got {self.window!r}")
-        for name in ("max_uwb_age_s", "max_human_age_s", "max_hold_s", "gap_factor"):
+        for name in ("max_uwb_age_s", "max_human_age_s", "max_hold_s", "gap_factor", "label_lead_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
@@ -109,6 +116,10 @@ class DatasetConfig:
     @property
     def hold_ticks(self) -> int:
         return math.floor(self.max_hold_s / TICK_PERIOD_S + 1e-9)
+
+    @property
+    def lead_ticks(self) -> int:
+        return round(self.label_lead_s / TICK_PERIOD_S)
 
     @property
     def features(self) -> tuple[str, ...]:
@@ -339,6 +350,10 @@ def session_data(arrays: SessionArrays, config: DatasetConfig) -> SessionData:
     for i in np.flatnonzero(left & ~usable):
         counts[reasons[i]] += 1
     rows = np.flatnonzero(left & usable).astype(np.int64)
+    labels = rows
+    if config.lead_ticks:
+        rows, labels = _lead(rows, left, pairs.source, segment_start, config.lead_ticks)
+        counts[LEAD_REASON] = int((left & usable).sum()) - len(rows)
 
     name = arrays.metadata.get("session_name") or Path(path).stem
     distance = following_distance(arrays, rows)
@@ -363,7 +378,7 @@ def session_data(arrays: SessionArrays, config: DatasetConfig) -> SessionData:
         features=features,
         segment_start=segment_start,
         rows=rows,
-        target=pairs.label[rows],
+        target=pairs.label[labels],
         t=arrays.t[rows].astype(np.float64),
         stamp_ns=arrays.stamp_ns[rows],
         intervention=arrays.intervention[rows].copy(),
@@ -376,6 +391,27 @@ def session_data(arrays: SessionArrays, config: DatasetConfig) -> SessionData:
         report=report,
         mirror_ok=mounts_symmetric(arrays.metadata),
     )
+
+
+def _lead(
+    rows: I64, labelled: BoolArray, source: npt.NDArray[np.int8], segment_start: I64, lead: int
+) -> tuple[I64, I64]:
+    """The pair rows that have a label ``lead`` ticks later, and those label rows.
+
+    The later tick must be in the same segment (so no gap lies between), carry a fresh human command
+    that no review label excludes (``labelled``), and come from the same kind of driving (a
+    demonstration's label is never an intervention's, nor the reverse).
+    """
+    later = rows + lead
+    inside = later < len(labelled)
+    later_ok = np.zeros(len(rows), dtype=bool)
+    ix = later[inside]
+    later_ok[inside] = (
+        labelled[ix]
+        & (segment_start[ix] == segment_start[rows[inside]])
+        & (source[ix] == source[rows[inside]])
+    )
+    return rows[later_ok], later[later_ok]
 
 
 def session_hardware(metadata: Mapping[str, str]) -> dict[str, object]:
@@ -465,6 +501,7 @@ def dataset_from_sessions(data: list[SessionData], config: DatasetConfig) -> Dat
 
 __all__ = [
     "LABEL_REASON",
+    "LEAD_REASON",
     "LEFT_OUT_REASONS",
     "PAIR_REASONS",
     "Dataset",
