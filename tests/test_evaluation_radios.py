@@ -16,7 +16,7 @@ from recorder.reader import read_session
 from tests.test_cli import followme, one_json_object
 from tests.test_trainer_helpers import demo, quick, scratch
 from trainer.checkpoint import META_FILE, load_checkpoint, save_checkpoint
-from trainer.dataset import session_hardware, shared_hardware_seed
+from trainer.hardware import session_hardware, shared_hardware_seed
 from trainer.train import train
 
 DEMO_SEED = 4

@@ -7,6 +7,7 @@ import math
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -101,7 +102,8 @@ def test_judge_applies_each_criterion():
     assert failed({**good, "line": _metrics(1.0, 0.1, closest=MIN_DISTANCE_M - 0.01)}) == ["closest"]
     assert failed({**good, "eight": _metrics(4.0, 0.1, stops=3)}) == ["safety stops"]
     assert failed({**good, "eight": _metrics(4.0, 0.1, jerk=20.0)}) == ["smoother jerk"]
-    missing = judge({**good, "line": {**good["line"], "angle_mae_deg": None}}, expert, baseline, experiments, unseen)
+    no_angle: dict[str, dict[str, Any]] = {**good, "line": {**good["line"], "angle_mae_deg": None}}
+    missing = judge(no_angle, expert, baseline, experiments, unseen)
     assert not missing["line angle"]["passed"]
 
 

@@ -346,7 +346,7 @@ def test_a_label_lead_pairs_each_observation_with_the_command_that_answered_it()
     assert led.row.tolist() == want
     for k, r in enumerate(led.row.tolist()):
         t = ticks[r + 8]
-        assert led.target[k].tolist() == pytest.approx([t.human.v, t.human.omega])  # type: ignore[union-attr]
+        assert led.target[k].tolist() == pytest.approx([t.human.v, t.human.omega])
     report = led.sessions[0].report
     assert report.dropped["no_later_command"] == len(plain) - len(led) > 0
     assert report.pairs + sum(report.dropped.values()) == report.ticks

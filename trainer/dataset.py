@@ -36,13 +36,11 @@ Nothing here normalizes or splits: :mod:`trainer.normalization` and :mod:`traine
 
 from __future__ import annotations
 
-import json
 import math
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TypeGuard
 
 import numpy as np
 import numpy.typing as npt
@@ -67,6 +65,7 @@ from trainer.features import (
     usable_mask,
     uses_angles,
 )
+from trainer.hardware import session_hardware, shared_hardware_seed
 from trainer.pairs import PAIR_REASONS, pair_candidates
 from trainer.segments import continuity_breaks, segment_features
 
@@ -412,45 +411,6 @@ def _lead(
         & (source[ix] == source[rows[inside]])
     )
     return rows[later_ok], later[later_ok]
-
-
-def session_hardware(metadata: Mapping[str, str]) -> dict[str, object]:
-    """Which radios recorded a session, from its ``followme.session`` metadata.
-
-    A simulated session (``source`` = ``simulator``): ``{"source": "simulator", "hardware_seed": N}``,
-    the seed its radios' device constants (bias, noise level, angle offset) were drawn from: the
-    ``simulator`` record's ``hardware_seed``, or the session's ``seed`` when that is null (see
-    ``app.sim.world.SimConfig``); N is null when the metadata does not say. Any other session:
-    ``{"source": ...}`` as its metadata says (``radios``: a real chair's, ``import``: a bag's;
-    ``unknown`` without a source).
-    """
-    source = metadata.get("source") or "unknown"
-    if source != "simulator":
-        return {"source": source}
-    try:
-        simulator = json.loads(metadata.get("simulator") or "{}")
-    except json.JSONDecodeError:
-        simulator = {}
-    drawn = simulator.get("hardware_seed") if isinstance(simulator, dict) else None
-    seed: object = drawn if drawn is not None else metadata.get("seed")
-    if isinstance(seed, str):
-        try:
-            seed = int(seed)
-        except ValueError:
-            seed = None
-    return {"source": "simulator", "hardware_seed": seed if _is_int(seed) else None}
-
-
-def shared_hardware_seed(hardware: Sequence[Mapping[str, object]]) -> int | None:
-    """The one hardware seed of simulated sessions that all share their radios; ``None`` otherwise
-    (no session, sessions on different radios, real or imported radios, or radios not recorded)."""
-    seeds = {h.get("hardware_seed") if h.get("source") == "simulator" else None for h in hardware}
-    seed = seeds.pop() if len(seeds) == 1 else None
-    return seed if _is_int(seed) else None
-
-
-def _is_int(value: object) -> TypeGuard[int]:
-    return isinstance(value, int) and not isinstance(value, bool)
 
 
 def session_labels(arrays: SessionArrays) -> SessionLabels:

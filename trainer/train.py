@@ -35,9 +35,10 @@ import numpy as np
 from trainer.artifact import ModelArtifact, mse
 from trainer.config import TrainConfig
 from trainer.coverage import CoverageReport, coverage_report
-from trainer.dataset import Dataset, build_dataset, shared_hardware_seed
+from trainer.dataset import Dataset, build_dataset
 from trainer.errors import DatasetError
 from trainer.features import mirror_features, mirror_targets
+from trainer.hardware import shared_hardware_seed
 from trainer.normalization import Normalization
 from trainer.pairs import F64, SOURCE_NAMES
 from trainer.policies.base import Tensors

@@ -29,7 +29,7 @@ import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Literal, TypeGuard
+from typing import Any, Literal
 
 from app.controllers.baseline import BaselineConfig
 from app.evaluation.metrics import RunMetrics, RunSeries, aggregate, run_metrics, run_series
@@ -38,6 +38,7 @@ from app.sim.uwb import UwbSensorConfig
 from app.sim.world import SimConfig
 from app.simulate import SimulateConfig, run_simulation
 from recorder.reader import read_session
+from trainer.hardware import is_int
 
 BUILTIN_CONTROLLERS = ("baseline", "expert")
 RadiosPolicy = Literal["demonstrations", "each"]
@@ -239,7 +240,7 @@ def resolve_radios(config: EvaluateConfig, checkpoint_data: Mapping[str, Any] | 
 def demonstrations_radios(data: Mapping[str, Any]) -> Radios:
     """The radios a checkpoint (its ``data`` block) learned on, or each seed's own and why not."""
     seed = data.get("hardware_seed")
-    if _is_int(seed):
+    if is_int(seed):
         return Radios(
             seed, "checkpoint's demonstrations", "the checkpoint's demonstrations were recorded on them"
         )
@@ -250,16 +251,12 @@ def demonstrations_radios(data: Mapping[str, Any]) -> Radios:
         why = "the checkpoint does not record which radios its demonstrations were recorded with"
     elif real := sorted({str(h.get("source")) for h in recorded if h.get("source") != "simulator"}):
         why = f"the checkpoint learned on radios the simulator lacks: sessions of source {', '.join(real)}"
-    elif any(not _is_int(h.get("hardware_seed")) for h in recorded):
+    elif any(not is_int(h.get("hardware_seed")) for h in recorded):
         why = "the checkpoint learned on simulated sessions that do not say which radios they had"
     else:
         seeds = ", ".join(str(n) for n in sorted({int(h["hardware_seed"]) for h in recorded}))
         why = f"the checkpoint's demonstrations were recorded on different radios: hardware seeds {seeds}"
     return Radios(None, "each seed", why)
-
-
-def _is_int(value: object) -> TypeGuard[int]:
-    return isinstance(value, int) and not isinstance(value, bool)
 
 
 def _stem(config: EvaluateConfig, radios: Radios) -> str:
