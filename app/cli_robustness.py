@@ -80,6 +80,13 @@ def add_parsers(sub: Any) -> None:
     )
     rb.add_argument("--plain", action="store_true", help="record the sets without the recipe's disturbance")
     rb.add_argument(
+        "--label-lead",
+        type=float,
+        default=None,
+        metavar="SECONDS",
+        help="pair each observation with the command this much later (default: the preset's, 0.16 s)",
+    )
+    rb.add_argument(
         "--workers", type=positive_int, default=None, help="worker processes (default: the cores)"
     )
     rb.add_argument("--epochs", type=positive_int, default=None, help="cap on epochs (quick looks)")
@@ -112,6 +119,7 @@ def cmd_robustness(args: argparse.Namespace) -> int:
             sim_seed=args.sim_seed,
             recipe=recipe,
             epochs=args.epochs,
+            label_lead_s=args.label_lead,
             radios=args.radios,
             workers=args.workers or os.cpu_count() or 1,
         )

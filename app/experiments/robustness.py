@@ -66,6 +66,8 @@ class RobustnessConfig:
     """Caps the torch models' epochs (tests and quick looks); ``None``: the preset's."""
     test_fraction: float = 0.05
     """Held back from training, as ``followme table2`` does: a policy that drives learns from nearly all."""
+    label_lead_s: float | None = None
+    """Overrides the preset's label lead (``TrainConfig.label_lead_s``): to measure a recipe without it."""
     radios: RadiosName = "demonstrations"
     workers: int = field(default_factory=lambda: os.cpu_count() or 1)
     worst_figures: int = 2
@@ -81,6 +83,8 @@ class RobustnessConfig:
             raise ValueError("a study needs at least one course")
         if self.radios not in ("demonstrations", "other"):
             raise ValueError(f"radios must be demonstrations or other, got {self.radios!r}")
+        if self.label_lead_s is not None and not 0.0 <= self.label_lead_s < 2.0:
+            raise ValueError(f"label lead must be in [0, 2) seconds, got {self.label_lead_s}")
         if self.workers < 1:
             raise ValueError(f"workers must be >= 1, got {self.workers}")
 
@@ -112,6 +116,7 @@ class _TrainJob:
     preset: PresetName
     epochs: int | None
     test_fraction: float
+    label_lead_s: float | None
 
 
 def _train_job(job: _TrainJob) -> dict[str, Any]:
@@ -127,6 +132,7 @@ def _train_job(job: _TrainJob) -> dict[str, Any]:
             seed=job.seed,
             epochs=job.epochs,
             test_fraction=job.test_fraction,
+            label_lead_s=job.label_lead_s,
         )
         save_checkpoint(train([job.demo], config, threads=1), job.path, overwrite=True)
     metrics = json.loads((job.path / "checkpoint.json").read_text())["metrics"]
@@ -228,6 +234,7 @@ def run_robustness(config: RobustnessConfig, on_step: Callable[[str], None] | No
                             config.preset,
                             config.epochs,
                             config.test_fraction,
+                            config.label_lead_s,
                         ),
                     ),
                 )
