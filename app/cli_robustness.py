@@ -80,6 +80,16 @@ def add_parsers(sub: Any) -> None:
     )
     rb.add_argument("--plain", action="store_true", help="record the sets without the recipe's disturbance")
     rb.add_argument(
+        "--practice-seconds",
+        type=positive_float,
+        default=None,
+        metavar="SECONDS",
+        help="length of the recipe's practice round with takeovers (default: the recipe's, 120 s)",
+    )
+    rb.add_argument(
+        "--no-practice", action="store_true", help="no practice round: the first training's policy"
+    )
+    rb.add_argument(
         "--label-lead",
         type=float,
         default=None,
@@ -108,6 +118,10 @@ def cmd_robustness(args: argparse.Namespace) -> int:
         recipe = replace(recipe, duration_s=args.demo_duration)
     if args.plain:
         recipe = replace(recipe, disturbance=None)
+    if args.no_practice:
+        recipe = replace(recipe, practice=None)
+    elif args.practice_seconds is not None and recipe.practice is not None:
+        recipe = replace(recipe, practice=replace(recipe.practice, duration_s=args.practice_seconds))
     try:
         config = RobustnessConfig(
             out=args.out,

@@ -113,7 +113,7 @@ def test_a_small_study_end_to_end(tmp_path: Path):
     command = [
         sys.executable, "-m", "followme", "robustness", "--out", str(out), "--demo-seeds", "3-4",
         "--train-seeds", "0", "--models", "lstm-RA,mlp-RA", "--experiments", "line", "--unseen", "stopgo",
-        "--demo-duration", "30", "--epochs", "2", "--workers", "2", "--json",
+        "--demo-duration", "30", "--practice-seconds", "10", "--epochs", "2", "--workers", "2", "--json",
     ]  # fmt: skip
     done = subprocess.run(command, capture_output=True, text=True, timeout=600, check=False)
     assert done.returncode == 0, done.stderr
@@ -133,6 +133,14 @@ def test_a_small_study_end_to_end(tmp_path: Path):
             assert Path(policy["runs"]["line"]["session"]).exists()
         assert label in (out / "robustness.md").read_text()
     assert set(report["references"]) == {"expert", "baseline"}
+    # The recipe's practice round: the first policy drove with takeovers, the set's policy retrained.
+    policy = Path(report["rows"]["lstm-RA"]["per_policy"][0]["runs"]["line"]["session"])
+    first = out / "policies" / "demo3" / "lstm-RA-train0-first"
+    assert (first / "checkpoint.json").exists()
+    retrained = json.loads((out / "policies" / "demo3" / "lstm-RA-train0" / "checkpoint.json").read_text())
+    assert len(retrained["data"]["sessions"]) == 2
+    assert retrained["train_config"]["weighting"] == "sirius"
+    assert "demo3" in str(policy)
     assert summary["figures"] and all(Path(f).exists() for f in summary["figures"])
     # The sets were recorded on their own radios.
     from recorder.reader import read_session

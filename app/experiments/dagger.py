@@ -33,12 +33,10 @@ from typing import Any
 
 from app.evaluation.metrics import RunMetrics, aggregate
 from app.evaluation.runner import EvaluateConfig, evaluate
+from app.experiments.practice import drive_practice_round, round_summary
 from app.experiments.table1 import make_demonstration
 from app.experiments.table2 import EXPERIMENTS
-from app.sim.scenarios import GENERATED_SCENARIOS
 from app.sim.takeover import TakeoverConfig
-from app.sim.world import SimConfig
-from app.simulate import SimulateConfig, run_simulation
 from trainer.weighting import WEIGHTINGS, WeightingName
 
 
@@ -114,29 +112,17 @@ def _evaluate(
 def _drive_round(
     policy: Path, scenario: str, seed: int, out: Path, *, takeover: TakeoverConfig, config: DaggerConfig
 ) -> Path:
-    """The weak policy drives one path with the simulated operator taking over when it errs."""
-    from trainer.policy import PolicyController
-
-    path = out / f"round-{scenario}-seed{seed}.mcap"
-    if path.exists():
-        path.unlink()
-    run_simulation(
-        SimulateConfig(
-            out=path,
-            scenario=scenario,
-            controller="policy",
-            duration_s=config.round_s if scenario in GENERATED_SCENARIOS else None,
-            seed=seed,
-            policy=PolicyController.load(policy),
-            policy_name=str(policy),
-            takeover=takeover,
-            # the chair of the demonstrations: its radios' biases and offsets (see table2)
-            sim=SimConfig(
-                scenario=scenario, seed=seed, duration_s=config.round_s, hardware_seed=config.demo_seed
-            ),
-        )
+    """The weak policy drives one path with the simulated operator taking over when it errs, on the
+    chair of the demonstrations (its radios' biases and offsets, see table2)."""
+    return drive_practice_round(
+        policy,
+        out / f"round-{scenario}-seed{seed}.mcap",
+        scenario=scenario,
+        seed=seed,
+        duration_s=config.round_s,
+        hardware_seed=config.demo_seed,
+        takeover=takeover,
     )
-    return path
 
 
 def run_dagger(config: DaggerConfig, on_step: Callable[[str], None] | None = None) -> dict[str, Any]:
@@ -175,7 +161,7 @@ def run_dagger(config: DaggerConfig, on_step: Callable[[str], None] | None = Non
             for experiment, metrics in runs.items():
                 pooled.setdefault(label, {}).setdefault(experiment, []).extend(metrics)
         step(f"seed {seed}: evaluated")
-        replicates.append({"train_seed": seed, "rounds": [_round_summary(p) for p in rounds], "rows": rows})
+        replicates.append({"train_seed": seed, "rounds": [round_summary(p) for p in rounds], "rows": rows})
     report = {
         "demonstration": {
             "path": demo.name,
@@ -197,22 +183,6 @@ def run_dagger(config: DaggerConfig, on_step: Callable[[str], None] | None = Non
     (config.out / "dagger.json").write_text(json.dumps(report, indent=2, default=str) + "\n")
     (config.out / "dagger.md").write_text(format_dagger(report))
     return report
-
-
-def _round_summary(path: Path) -> dict[str, Any]:
-    import numpy as np
-
-    from recorder.model import EventKind
-    from recorder.reader import read_session
-
-    arrays = read_session(path)
-    takeovers = sum(1 for e in arrays.events if e.kind is EventKind.TAKEOVER)
-    return {
-        "path": path.name,
-        "ticks": len(arrays),
-        "intervention_ticks": int(np.sum(arrays.intervention)),
-        "takeovers": takeovers,
-    }
 
 
 def _cell(value: float | None, digits: int) -> str:

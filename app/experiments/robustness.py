@@ -33,7 +33,7 @@ from pathlib import Path
 from typing import Any, Literal, TypeVar
 
 from app.experiments.table2 import EXPERIMENTS, Row, row_label
-from app.sim.recipe import DEFAULT_RECIPE, DemonstrationRecipe
+from app.sim.recipe import DEFAULT_RECIPE, DemonstrationRecipe, PracticeRound
 from app.sim.scenarios import UNSEEN_COURSES
 from trainer.config import PresetName
 
@@ -110,6 +110,7 @@ def _record_job(folder: Path, seed: int, recipe: DemonstrationRecipe) -> dict[st
 @dataclass(frozen=True)
 class _TrainJob:
     demo: Path
+    demo_seed: int
     row: Row
     seed: int
     path: Path
@@ -117,26 +118,51 @@ class _TrainJob:
     epochs: int | None
     test_fraction: float
     label_lead_s: float | None
+    practice: PracticeRound | None
 
 
 def _train_job(job: _TrainJob) -> dict[str, Any]:
+    """Train on the demonstrations; with a practice round, let that policy drive it with takeovers
+    and retrain on demonstrations + round: the set's policy is the retrained one."""
+    from app.experiments.practice import drive_practice_round, round_summary
     from trainer.checkpoint import save_checkpoint
     from trainer.config import TrainConfig
     from trainer.train import train
 
-    if not (job.path / "checkpoint.json").exists():
-        config = TrainConfig(
-            model=job.row[0],
-            inputs=job.row[1],
-            preset=job.preset,
-            seed=job.seed,
-            epochs=job.epochs,
-            test_fraction=job.test_fraction,
-            label_lead_s=job.label_lead_s,
+    config = TrainConfig(
+        model=job.row[0],
+        inputs=job.row[1],
+        preset=job.preset,
+        seed=job.seed,
+        epochs=job.epochs,
+        test_fraction=job.test_fraction,
+        label_lead_s=job.label_lead_s,
+    )
+    first = job.path.with_name(job.path.name + "-first") if job.practice else job.path
+    if not (first / "checkpoint.json").exists():
+        save_checkpoint(train([job.demo], config, threads=1), first, overwrite=True)
+    record: dict[str, Any] = {"path": str(job.path)}
+    if job.practice is not None:
+        practice = job.practice
+        session = job.path.with_name(job.path.name + "-round.mcap")
+        if not (job.path / "checkpoint.json").exists():
+            drive_practice_round(
+                first,
+                session,
+                scenario=practice.scenario,
+                seed=job.demo_seed + practice.seed_offset,
+                duration_s=practice.duration_s,
+                hardware_seed=job.demo_seed,
+            )
+            retrain = replace(config, weighting=practice.weighting)
+            save_checkpoint(train([job.demo, session], retrain, threads=1), job.path, overwrite=True)
+        record["round"] = round_summary(session)
+        record["first_seconds"] = json.loads((first / "checkpoint.json").read_text())["metrics"].get(
+            "seconds"
         )
-        save_checkpoint(train([job.demo], config, threads=1), job.path, overwrite=True)
     metrics = json.loads((job.path / "checkpoint.json").read_text())["metrics"]
-    return {"path": str(job.path), "seconds": metrics.get("seconds"), "epochs_run": metrics.get("epochs_run")}
+    record.update(seconds=metrics.get("seconds"), epochs_run=metrics.get("epochs_run"))
+    return record
 
 
 @dataclass(frozen=True)
@@ -228,6 +254,7 @@ def run_robustness(config: RobustnessConfig, on_step: Callable[[str], None] | No
                     (
                         _TrainJob(
                             Path(demos[seed]["path"]),
+                            seed,
                             row,
                             train_seed,
                             path,
@@ -235,6 +262,7 @@ def run_robustness(config: RobustnessConfig, on_step: Callable[[str], None] | No
                             config.epochs,
                             config.test_fraction,
                             config.label_lead_s,
+                            config.recipe.practice,
                         ),
                     ),
                 )

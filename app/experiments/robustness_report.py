@@ -146,6 +146,17 @@ def build_report(
         for name in ("expert", "baseline")
     }
     train_seconds = [t["seconds"] for t in trained if t.get("seconds") is not None]
+    rounds = [t["round"] for t in trained if "round" in t]
+    practice = (
+        {
+            "rounds": len(rounds),
+            "takeovers": sum(r["takeovers"] for r in rounds),
+            "intervention_share": sum(r["intervention_ticks"] for r in rounds)
+            / max(1, sum(r["ticks"] for r in rounds)),
+        }
+        if rounds
+        else None
+    )
     return {
         "config": config_dict(config),
         "limits": {
@@ -155,6 +166,7 @@ def build_report(
         },
         "demonstrations": {str(seed): demo for seed, demo in demos.items()},
         "training_seconds": _spread(train_seconds),
+        "practice": practice,
         "rows": rows,
         "references": references,
     }
@@ -230,6 +242,7 @@ def format_report(report: dict[str, Any]) -> str:
         f"{'radios of the set' if cfg['radios'] == 'demonstrations' else 'radios of another chair'}. "
         f"Study time {_f(report.get('seconds', {}).get('total'), 0)} s.",
         "",
+        *_practice_lines(report.get("practice")),
         "| model | policies passing | sets passing | most failed criteria |",
         "|---|---|---|---|",
     ]
@@ -277,6 +290,17 @@ def format_report(report: dict[str, Any]) -> str:
             f"- [{Path(p).name}](worst/{Path(p).name})" for p in report["figures"]
         ]
     return "\n".join(lines) + "\n"
+
+
+def _practice_lines(practice: dict[str, Any] | None) -> list[str]:
+    if not practice:
+        return []
+    share = 100 * practice["intervention_share"]
+    return [
+        f"Practice rounds: {practice['rounds']}, {practice['takeovers']} takeovers, {share:.0f} % of their "
+        "ticks driven by the operator.",
+        "",
+    ]
 
 
 def _median_worst(spread: dict[str, float], digits: int, unit: str) -> str:
