@@ -19,6 +19,7 @@ import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 from app.cli_common import (
     EXIT_BAD_INPUT,
@@ -71,7 +72,27 @@ def _build_parser() -> argparse.ArgumentParser:
         default="random",
         help="leader path: random, eight, square, line, or a CSV file t,x,y (default: random)",
     )
-    sim.add_argument("--controller", choices=["expert", "baseline"], default="expert")
+    sim.add_argument(
+        "--controller",
+        choices=["expert", "baseline", "policy"],
+        default="expert",
+        help="expert: the synthetic demonstrator drives as the human (demonstrations); baseline: the "
+        "hand-tuned controller; policy: the checkpoint of --policy drives (autonomous)",
+    )
+    sim.add_argument("--policy", type=Path, default=None, metavar="CKPT", help="with --controller policy")
+    sim.add_argument(
+        "--takeover",
+        action="store_true",
+        help="with --controller policy: the simulated operator takes over whenever the policy errs (a "
+        "practice round: its corrections are recorded as interventions for followme train --weighting)",
+    )
+    sim.add_argument(
+        "--hardware-seed",
+        type=non_negative_int,
+        default=None,
+        metavar="N",
+        help="the radios of seed N (default: the seed's own; with --policy, its demonstrations')",
+    )
     sim.add_argument(
         "--duration",
         type=positive_float,
@@ -174,6 +195,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     target.unlink(missing_ok=True)
     from app.sim.disturbance import DisturbanceConfig
     from app.sim.recipe import DEFAULT_RECIPE
+    from app.sim.world import SimConfig
 
     demonstrating = args.controller == "expert"
     disturbance = None
@@ -184,11 +206,19 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     duration = args.duration
     if duration is None and demonstrating and args.scenario == DEFAULT_RECIPE.scenario:
         duration = DEFAULT_RECIPE.duration_s
+    policy_settings = _simulate_policy(args)
+    hardware_seed = (
+        args.hardware_seed if args.hardware_seed is not None else policy_settings.pop("hardware", None)
+    )
     config = SimulateConfig(
         scenario=args.scenario,
         disturbance=disturbance,
         controller=args.controller,
         duration_s=duration,
+        sim=SimConfig(
+            scenario=args.scenario, seed=args.seed, duration_s=duration, hardware_seed=hardware_seed
+        ),
+        **policy_settings,
         seed=args.seed,
         out=target,
         realtime=args.realtime,
@@ -207,6 +237,28 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         result = dataclasses.replace(result, path=args.out)
     emit(args, result.as_dict(), result.describe())
     return EXIT_OK
+
+
+def _simulate_policy(args: argparse.Namespace) -> dict[str, Any]:
+    """The ``SimulateConfig`` fields for ``--controller policy`` (and the radios it learned on)."""
+    if args.controller != "policy":
+        if args.policy is not None or args.takeover:
+            raise BadInputError("--policy and --takeover go with --controller policy")
+        return {}
+    if args.policy is None:
+        raise BadInputError("--controller policy needs --policy CKPT")
+    from app.evaluation.runner import demonstrations_radios
+    from app.sim.takeover import TakeoverConfig
+    from trainer.checkpoint import load_checkpoint
+    from trainer.policy import PolicyController
+
+    checkpoint = load_checkpoint(args.policy)
+    return {
+        "policy": PolicyController.load(args.policy),
+        "policy_name": str(args.policy),
+        "takeover": TakeoverConfig() if args.takeover else None,
+        "hardware": demonstrations_radios(checkpoint.data).hardware_seed,
+    }
 
 
 def _cmd_info(args: argparse.Namespace) -> int:

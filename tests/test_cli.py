@@ -271,3 +271,36 @@ def test_simulated_demonstrations_follow_the_recipe_unless_told_otherwise(tmp_pa
     )
     assert "disturbance" in perturbed
     assert followme("simulate", "--out", str(tmp_path / "x.mcap"), "--perturb", "--plain").returncode == 2
+
+
+def test_a_practice_round_from_the_command_line(tmp_path: Path):
+    """The recipe by hand: demonstrate, train, let the policy drive with the simulated operator taking
+    over (on the radios it learned on), retrain with the corrections weighted."""
+    from recorder.reader import read_session
+
+    demo, first, round_, second = (tmp_path / n for n in ("demo.mcap", "ck1", "round.mcap", "ck2"))
+    assert followme("simulate", "--duration", "20", "--seed", "7", "--out", str(demo)).returncode == 0
+    done = followme("train", str(demo), "--epochs", "2", "--out", str(first), "--json", timeout=300)
+    assert done.returncode == 0, done.stderr
+    drive = [
+        "simulate",
+        "--controller",
+        "policy",
+        "--policy",
+        str(first),
+        "--takeover",
+        "--scenario",
+        "corners",
+    ]
+    done = followme(*drive, "--duration", "20", "--seed", "9", "--out", str(round_))
+    assert done.returncode == 0, done.stderr
+    arrays = read_session(round_)
+    assert json.loads(arrays.metadata["simulator"])["hardware_seed"] == 7
+    assert arrays.metadata["controller"] == "policy" and "takeover" in arrays.metadata
+    assert arrays.intervention.any()
+    retrain = ["train", str(demo), str(round_), "--weighting", "sirius", "--epochs", "2", "--json"]
+    done = followme(*retrain, "--out", str(second), timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert one_json_object(done.stdout)["data"]["by_source"]["intervention"]["pairs"] > 0
+    for bad in (["--policy", str(first)], ["--controller", "policy"], ["--takeover"]):
+        assert followme("simulate", "--out", str(tmp_path / "x.mcap"), *bad).returncode == 2
