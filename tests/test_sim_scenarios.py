@@ -186,7 +186,7 @@ def test_duration_cuts_or_extends_a_pinned_path():
 
 
 def test_unknown_scenario_names_the_valid_ones():
-    with pytest.raises(ValueError, match=r"unknown scenario 'circle'.*eight, line, random, square.*\.csv"):
+    with pytest.raises(ValueError, match=r"unknown scenario 'circle'.*eight, line, random, spiral, square, stopgo, walk, weave.*\.csv"):
         make_leader_path("circle", 0)
 
 
