@@ -186,7 +186,8 @@ def test_duration_cuts_or_extends_a_pinned_path():
 
 
 def test_unknown_scenario_names_the_valid_ones():
-    with pytest.raises(ValueError, match=r"unknown scenario 'circle'.*eight, line, random, spiral, square, stopgo, walk, weave.*\.csv"):
+    names = r"eight, line, random, spiral, square, stopgo, walk, weave"
+    with pytest.raises(ValueError, match=rf"unknown scenario 'circle'.*{names}.*\.csv"):
         make_leader_path("circle", 0)
 
 
