@@ -74,6 +74,35 @@ class OptimConfig:
     """Gaussian noise added to normalized training inputs, fresh every batch (0: none)."""
     grad_clip: float | None = 1.0
     """Largest gradient norm per step (``None``: no clipping)."""
+    epoch_windows: int | None = 16384
+    """Windows per epoch: each epoch trains on this many fitted windows (mirrored copies included),
+    a fresh random subset every epoch, drawn without replacement by the seeded batch-order generator.
+    ``None``, or a training part with fewer windows: every window once per epoch, as before (up to
+    about 4 minutes of demonstrations; on 110 s the weights are bit for bit the old ones).
+
+    Why: consecutive 50 Hz windows are near-copies (two LSTM windows 20 ms apart share 99 of their 100
+    ticks), so an epoch over every window of 10 or 30 minutes mostly repeats itself, and its cost
+    grows with the data. The LSTM still needs about half a million window passes to reach its best
+    validation loss (early stopping decides), so the saving is in the early-stopping tail (10 epochs
+    of 16,384 windows rather than 10 of 39,000 on 10 minutes, of 118,000 on 30) and the 60-epoch cap.
+    Measured in ``docs/training.md`` ("Training speed"), with the quality over training seeds."""
+    val_windows: int | None = 4096
+    """Validation windows scored after each epoch for early stopping: at most this many, evenly
+    spaced through the validation stretch (the same ones every epoch); ``None``: all of them.
+    Why: neighbouring validation windows are near-copies too (a stride of 2-3 ticks loses nothing),
+    and the full validation part grows with the data (10,000 windows on 30 minutes) while an epoch
+    does not. All of them up to about 12 minutes of demonstrations."""
+    batch_shards: int = 1
+    """Compute each batch as this many equal shards, up to ``train(threads=...)`` of them at once on
+    their own threads, their gradients summed in shard order: the batch's own gradient to float
+    rounding (2e-6 relative), and the same weights on any number of threads. 1: the batch in one piece.
+
+    Why: torch's own threads do not speed these small nets up (:func:`trainer.fit_torch.fit_torch`
+    runs them on one), but two shards of an LSTM batch run side by side do: 1.3-1.4x faster on an idle
+    2-core machine, no faster (and no slower) when another process keeps the cores busy. Why not by
+    default: the rounding differs from the whole batch's, and early stopping amplifies it, so every
+    model trained before would come out different (as a new seed would), which a recipe being compared
+    run against run cannot have; set it where speed matters more."""
 
     def __post_init__(self) -> None:
         if self.optimizer not in get_args(OptimizerName):
@@ -88,7 +117,19 @@ class OptimConfig:
             raise ValueError(f"val_fraction must be in [0, 1), got {self.val_fraction}")
         if self.patience is not None and self.val_fraction <= 0:
             raise ValueError("early stopping (patience) needs a validation part: val_fraction > 0")
+        if not isinstance(self.batch_shards, int) or not 1 <= self.batch_shards <= self.batch_size:
+            raise ValueError(f"batch_shards must be an integer in [1, batch_size], got {self.batch_shards!r}")
+        for name in ("epoch_windows", "val_windows"):
+            value = getattr(self, name)
+            if value is not None and (not isinstance(value, int) or value < 1):
+                raise ValueError(f"{name} must be an integer >= 1 or None, got {value!r}")
 
+
+OPTIM_FIELDS_ADDED: dict[str, Any] = {"epoch_windows": None, "val_windows": None, "batch_shards": 1}
+"""``OptimConfig`` fields newer than checkpoint format 1, with the value that means what training did
+before they existed (every window each epoch, every validation window scored, the batch in one piece):
+:meth:`TrainConfig.from_dict` reads a missing one as that, so an old checkpoint's config re-trains as
+it did."""
 
 PAPER_OPTIM = OptimConfig(
     optimizer="adam",
@@ -100,6 +141,9 @@ PAPER_OPTIM = OptimConfig(
     val_fraction=0.0,
     input_noise_std=0.0,
     grad_clip=None,
+    epoch_windows=None,
+    val_windows=None,
+    batch_shards=1,
 )
 DEFAULT_OPTIM = OptimConfig()
 PAPER_SVM = SVMConfig(C=1.0, epsilon=0.1)
@@ -225,7 +269,9 @@ class TrainConfig:
             extra = sorted(set(values["optim"]) - optim_names)
             if extra:
                 raise ValueError(f"unknown OptimConfig keys: {', '.join(extra)}")
-            values["optim"] = OptimConfig(**values["optim"])
+            # a checkpoint written before a field existed trained as that field's old value says
+            optim_values = OPTIM_FIELDS_ADDED | dict(values["optim"])
+            values["optim"] = OptimConfig(**optim_values)
         if isinstance(values.get("sirius"), Mapping):
             values["sirius"] = SiriusConfig(**values["sirius"])
         values["model"] = model

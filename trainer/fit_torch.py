@@ -2,12 +2,14 @@
 
 Weighted mean squared error on normalized outputs (each pair's squared error, averaged over ``v`` and
 ``omega``, times its weight, divided by the batch's total weight), mini-batches in a seeded random
-order, optional input noise, AdamW or Adam, gradient clipping, and early stopping on the validation
-part with the best weights restored. It runs on the CPU with every core (``torch.set_num_threads``,
-restored afterwards): training happens in its own process, never in the loop's.
+order (each epoch all the windows, or a random ``epoch_windows`` of them), optional input noise, AdamW
+or Adam, gradient clipping, and early stopping on the validation part (or an evenly spaced
+``val_windows`` of it) with the best weights restored. It runs on the CPU on one torch thread per
+shard of a batch (see :func:`fit_torch`): training happens in its own process, never in the loop's.
 
-Reproducible: the seed fixes the initial weights, the batch order and the noise, so the same data and
-config give the same weights bit for bit on the same machine.
+Reproducible: the seed fixes the initial weights, the batch order, the epochs' subsets and the noise,
+so the same data and config give the same weights bit for bit on the same machine, on any number of
+threads.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ import os
 import threading
 import time
 from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -66,16 +69,116 @@ def fit_torch(
 ) -> FitLog:
     """Train ``net`` in place on windows ``x`` ``(n, W, F)``, targets ``y`` ``(n, 2)``, weights ``w``.
 
-    ``threads`` (default: every core) is torch's thread count for the fit. Pass fewer when the
-    machine is shared, e.g. with a live 50 Hz loop: torch's worker threads spin while they wait, and
-    on an oversubscribed CPU that slows the fit many times over and starves the other processes.
+    The fit runs on one torch thread (set for the fit, restored after), whatever ``threads`` says.
+    These nets are too small for torch's threads: they meet at a barrier after every small product (100
+    times per batch in the LSTM) and spin while they wait, so with another process busy on a 2-core
+    machine two of them ran the LSTM's fit 20 to 50 times slower than one, and the MLP's 10 times
+    (``docs/training.md``, "Training speed"); on an idle machine two gained the LSTM about 15 %. One
+    thread or two give the same weights bit for bit.
+
+    ``threads`` (default: every core) only bounds how many of the ``optim.batch_shards`` shards of a
+    batch run at once, each on its own thread (see :class:`~trainer.config.OptimConfig`); the shards'
+    gradients are summed in shard order, so the weights never depend on ``threads`` either.
     """
+    workers = max(1, threads or os.cpu_count() or 1)
     previous_threads = torch.get_num_threads()
-    torch.set_num_threads(threads or os.cpu_count() or 1)
+    torch.set_num_threads(1)
+    lanes = min(workers, optim.batch_shards)
+    pool = None
+    if lanes > 1:
+        pool = ThreadPoolExecutor(lanes - 1, "fit-shard", initializer=torch.set_num_threads, initargs=(1,))
     try:
-        return _fit(net, x, y, w, val, optim=optim, seed=seed, progress=progress, cancel=cancel)
+        return _fit(
+            net,
+            x,
+            y,
+            w,
+            val,
+            optim=optim,
+            seed=seed,
+            progress=progress,
+            cancel=cancel,
+            pool=pool,
+            lanes=lanes,
+        )
     finally:
+        if pool is not None:
+            pool.shutdown()
         torch.set_num_threads(previous_threads)
+
+
+def epoch_size(n: int, optim: OptimConfig) -> int:
+    """Windows one epoch trains on: ``optim.epoch_windows``, or all ``n`` when fewer (or no budget)."""
+    return n if optim.epoch_windows is None else min(n, optim.epoch_windows)
+
+
+def validation_subset(n: int, limit: int | None) -> npt.NDArray[np.int64]:
+    """Indices of the validation windows scored each epoch: all ``n``, or ``limit`` evenly spaced.
+
+    The validation part is one stretch of time in order, so evenly spaced windows are a fixed stride
+    through it (no randomness: every epoch is scored on the same windows).
+    """
+    if limit is None or n <= limit:
+        return np.arange(n, dtype=np.int64)
+    return np.unique(np.linspace(0, n - 1, limit).round().astype(np.int64))
+
+
+_VAL_CHUNK = 1024
+"""Validation windows per forward pass (bounded memory; the score does not depend on it beyond rounding)."""
+
+
+def _validation_loss(net: nn.Module, val: tuple[torch.Tensor, ...]) -> float:
+    x, y, w = val
+    with torch.no_grad():
+        pred = torch.cat([net(x[lo : lo + _VAL_CHUNK]) for lo in range(0, len(x), _VAL_CHUNK)])
+        return float(_weighted_mse(pred, y, w))
+
+
+Batch = tuple[torch.Tensor, torch.Tensor, torch.Tensor]
+"""Windows, targets and weights of (part of) a batch."""
+ShardResult = tuple[tuple[torch.Tensor, ...], torch.Tensor]
+"""A shard's gradient (one tensor per parameter) and its part of the loss."""
+
+
+def _shard_loss(net: nn.Module, params: list[nn.Parameter], shard: Batch, total: torch.Tensor) -> ShardResult:
+    """One shard's part of the batch loss (its weighted squared errors over the whole batch's weight)
+    and that part's gradient, returned rather than accumulated into ``.grad``."""
+    x, y, w = shard
+    part = ((((net(x) - y) ** 2).mean(dim=1)) * w).sum() / total
+    return torch.autograd.grad(part, params), part.detach()
+
+
+def _sharded_backward(
+    net: nn.Module,
+    params: list[nn.Parameter],
+    batch: Batch,
+    *,
+    shards: int,
+    pool: ThreadPoolExecutor | None,
+    lanes: int,
+) -> torch.Tensor:
+    """The batch's loss, with its gradient in ``.grad``, computed as ``shards`` shards (on this thread
+    and the ``pool``'s) whose gradients are summed in shard order, so the result never depends on the
+    threads."""
+    total = batch[2].sum()
+    split = zip(*(t.tensor_split(shards) for t in batch), strict=True)
+    parts: list[Batch] = [part for part in split if len(part[0])]
+    futures: dict[int, Future[ShardResult]] = {}
+    if pool is not None:  # shard k runs on lane k % lanes; lane 0 is this thread
+        futures = {
+            k: pool.submit(_shard_loss, net, params, part, total) for k, part in enumerate(parts) if k % lanes
+        }
+    mine = {k: _shard_loss(net, params, part, total) for k, part in enumerate(parts) if k not in futures}
+    results = [mine[k] if k in mine else futures[k].result() for k in range(len(parts))]
+    for i, p in enumerate(params):
+        grad = results[0][0][i]
+        for r in results[1:]:
+            grad = grad + r[0][i]
+        p.grad = grad
+    loss = results[0][1]
+    for r in results[1:]:
+        loss = loss + r[1]
+    return loss
 
 
 def _weighted_mse(pred: torch.Tensor, target: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
@@ -94,6 +197,8 @@ def _fit(
     seed: int,
     progress: Callable[[Progress], None] | None,
     cancel: threading.Event | None,
+    pool: ThreadPoolExecutor | None = None,
+    lanes: int = 1,
 ) -> FitLog:
     generator = torch.Generator().manual_seed(seed)
     order_rng = np.random.default_rng(seed)
@@ -102,7 +207,8 @@ def _fit(
     wt = torch.from_numpy(np.asarray(w, dtype=np.float32))
     val_t = None
     if val is not None and len(val[0]):
-        val_t = tuple(torch.from_numpy(np.ascontiguousarray(a, dtype=np.float32)) for a in val)
+        keep = validation_subset(len(val[0]), optim.val_windows)
+        val_t = tuple(torch.from_numpy(np.ascontiguousarray(a[keep], dtype=np.float32)) for a in val)
     params = list(net.parameters())
     opt: torch.optim.Optimizer
     if optim.optimizer == "adamw":
@@ -115,12 +221,14 @@ def _fit(
     stale = 0
     started = time.perf_counter()
     n = len(xt)
+    per_epoch = epoch_size(n, optim)
     for epoch in range(1, optim.max_epochs + 1):
         net.train()
         total = 0.0
         weight_sum = 0.0
-        perm = torch.from_numpy(order_rng.permutation(n))
-        for lo in range(0, n, optim.batch_size):
+        # a fresh random subset every epoch (all of them, in a new order, when the budget covers n)
+        perm = torch.from_numpy(order_rng.permutation(n)[:per_epoch])
+        for lo in range(0, per_epoch, optim.batch_size):
             if cancel is not None and cancel.is_set():
                 raise TrainingCancelledError("training cancelled")
             idx = perm[lo : lo + optim.batch_size]
@@ -128,8 +236,13 @@ def _fit(
             if optim.input_noise_std > 0:
                 xb = xb + optim.input_noise_std * torch.randn(xb.shape, generator=generator)
             opt.zero_grad(set_to_none=True)
-            loss = _weighted_mse(net(xb), yb, wb)
-            loss.backward()  # type: ignore[no-untyped-call]
+            if optim.batch_shards == 1:
+                loss = _weighted_mse(net(xb), yb, wb)
+                loss.backward()  # type: ignore[no-untyped-call]
+            else:
+                loss = _sharded_backward(
+                    net, params, (xb, yb, wb), shards=optim.batch_shards, pool=pool, lanes=lanes
+                )
             if optim.grad_clip is not None:
                 nn.utils.clip_grad_norm_(params, optim.grad_clip)
             opt.step()
@@ -141,8 +254,7 @@ def _fit(
         val_loss: float | None = None
         if val_t is not None:
             net.eval()
-            with torch.no_grad():
-                val_loss = float(_weighted_mse(net(val_t[0]), val_t[1], val_t[2]))
+            val_loss = _validation_loss(net, val_t)
             log.val_losses.append(val_loss)
         watched = val_loss if val_loss is not None else train_loss
         if not math.isfinite(train_loss) or not math.isfinite(watched):
@@ -175,4 +287,4 @@ def _fit(
     return log
 
 
-__all__ = ["FitLog", "fit_torch", "seed_everything"]
+__all__ = ["FitLog", "epoch_size", "fit_torch", "seed_everything", "validation_subset"]

@@ -229,8 +229,8 @@ def train_on(
     fit_seconds = time.perf_counter() - fit_started
 
     artifact = ModelArtifact(cfg.model, cfg.model_config, tensors, dataset.config, norm)
-    train_m = mse(artifact.predict(dataset.windows(split.train)), dataset.target[split.train])
-    test_m = mse(artifact.predict(dataset.windows(split.test)), dataset.target[split.test])
+    train_m = mse(_predict(artifact, dataset, split.train), dataset.target[split.train])
+    test_m = mse(_predict(artifact, dataset, split.test), dataset.target[split.test])
     mean_cmd = dataset.target[split.train].astype(np.float64).mean(axis=0)
     baseline = mse(np.broadcast_to(mean_cmd, (len(split.test), 2)), dataset.target[split.test])
     return TrainResult(
@@ -261,6 +261,20 @@ def train_on(
         fit_info=info,
         coverage=coverage_report(dataset, split.train, mirrored=mirrored),
     )
+
+
+_PREDICT_CHUNK = 256
+"""Windows per call of the numpy inference behind the figures. In one call the LSTM's input projection
+of every window, ``(n, 100, 128)`` floats, is 3.6 GB on 30 minutes of demonstrations and leaves the
+cache: the figures took 30 s there, 5 s in chunks of 256 (the same numbers to float rounding)."""
+
+
+def _predict(artifact: ModelArtifact, dataset: Dataset, idx: Any) -> F64:
+    out = np.empty((len(idx), 2))
+    for lo in range(0, len(idx), _PREDICT_CHUNK):
+        part = idx[lo : lo + _PREDICT_CHUNK]
+        out[lo : lo + len(part)] = artifact.predict(dataset.windows(part))
+    return out
 
 
 def _split(dataset: Dataset, cfg: TrainConfig, within: Any, fraction: float | None = None) -> Split:
