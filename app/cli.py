@@ -254,7 +254,7 @@ def _simulate_policy(args: argparse.Namespace) -> dict[str, Any]:
 
     checkpoint = load_checkpoint(args.policy)
     return {
-        "policy": PolicyController.load(args.policy),
+        "policy": PolicyController(checkpoint),
         "policy_name": str(args.policy),
         "takeover": TakeoverConfig() if args.takeover else None,
         "hardware": demonstrations_radios(checkpoint.data).hardware_seed,

@@ -6,7 +6,16 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from app.cli_common import EXIT_OK, BadInputError, add_json, emit, positive_float, positive_int, seed_list
+from app.cli_common import (
+    EXIT_OK,
+    BadInputError,
+    add_json,
+    emit,
+    positive_float,
+    positive_int,
+    scenario_list,
+    seed_list,
+)
 
 
 def _rows(text: str) -> tuple[tuple[str, str], ...]:
@@ -23,16 +32,16 @@ def _rows(text: str) -> tuple[tuple[str, str], ...]:
 
 
 def _courses(text: str) -> tuple[str, ...]:
-    from app.sim.scenarios import GENERATED_SCENARIOS, SCENARIOS
+    """Fixed courses to drive (``none`` for no unseen courses); generated drives are refused."""
+    from app.sim.scenarios import GENERATED_SCENARIOS
 
     if text.strip().lower() == "none":
         return ()
-    names = tuple(p.strip() for p in text.split(",") if p.strip())
-    bad = [n for n in names if n not in SCENARIOS or n in GENERATED_SCENARIOS]
-    if not names or bad or len(set(names)) != len(names):
-        fixed = ", ".join(n for n in SCENARIOS if n not in GENERATED_SCENARIOS)
+    names = scenario_list(text)
+    generated = [n for n in names if n in GENERATED_SCENARIOS]
+    if generated:
         raise argparse.ArgumentTypeError(
-            f"expected distinct fixed courses among {fixed} (or none), got {text!r}"
+            f"{', '.join(generated)} is generated per seed, not a fixed course; got {text!r}"
         )
     return names
 

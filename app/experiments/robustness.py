@@ -313,7 +313,7 @@ def run_robustness(config: RobustnessConfig, on_step: Callable[[str], None] | No
 
 def config_dict(config: RobustnessConfig) -> dict[str, Any]:
     """The study's settings, JSON-ready (stored in the report)."""
-    data = asdict(replace(config, out=Path(config.out)))
+    data = asdict(config)
     data["out"] = str(config.out)
     data["recipe"] = {**data["recipe"], "described": config.recipe.describe()}
     return data
