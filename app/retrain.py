@@ -25,7 +25,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from app.recording import free_path, timestamped_stem
+from app.core.recording import free_path, timestamped_stem
 
 
 @dataclass(frozen=True)

@@ -21,12 +21,12 @@ from typing import Any, Literal
 
 import numpy as np
 
-from app.clock import Clock, RealTimeClock, SimulatedClock
-from app.controllers.base import Controller
-from app.controllers.baseline import BaselineConfig, BaselineController
-from app.loop import ControlLoop, TickSink
-from app.operators import ScriptedOperator
-from app.safety import SafetyConfig, SafetyLayer
+from app.core.clock import Clock, RealTimeClock, SimulatedClock
+from app.core.controllers.base import Controller
+from app.core.controllers.baseline import BaselineConfig, BaselineController
+from app.core.loop import ControlLoop, TickSink
+from app.core.operators import ScriptedOperator
+from app.core.safety import SafetyConfig, SafetyLayer
 from app.sim.demonstrator import Demonstrator, DemonstratorConfig
 from app.sim.disturbance import DisturbanceConfig, DisturbedBase
 from app.sim.seeding import Stream, stream_rng

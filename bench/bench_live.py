@@ -39,8 +39,8 @@ from typing import Any
 
 import numpy as np
 
+from app.core.runtime import LiveConfig, LiveRuntime
 from app.evaluation.shadow import ShadowTracker, TimedController
-from app.live import LiveConfig, LiveRuntime
 from app.ui.server import LiveUI, UiConfig
 from recorder.model import TICK_PERIOD_S, Mode, Tick
 from tests.browser import chromium

@@ -18,9 +18,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from app.clock import Clock, RealTimeClock, SimulatedClock
-from app.controllers.baseline import BaselineController
-from app.loop import ControlLoop, LoopStats
+from app.core.clock import Clock, RealTimeClock, SimulatedClock
+from app.core.controllers.baseline import BaselineController
+from app.core.loop import ControlLoop, LoopStats
 from app.sim.world import SimBase, SimConfig, SimUwbSource, SimWorld
 from recorder.model import TICK_PERIOD_S, Mode
 from recorder.writer import SessionWriter

@@ -25,9 +25,9 @@ from pathlib import Path
 
 import numpy as np
 
-from app.clock import RealTimeClock
-from app.controllers.baseline import BaselineController
-from app.loop import ControlLoop
+from app.core.clock import RealTimeClock
+from app.core.controllers.baseline import BaselineController
+from app.core.loop import ControlLoop
 from app.sim.world import SimBase, SimConfig, SimUwbSource, SimWorld
 from app.simulate import SimulateConfig, run_simulation
 from recorder.model import Mode, Observation

@@ -7,7 +7,7 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from app.live import LiveConfig, LiveRuntime
+from app.core.runtime import LiveConfig, LiveRuntime
 from app.ui.server import LiveUI, UiConfig
 
 

@@ -2,7 +2,7 @@ from __future__ import annotations
 
 import math
 
-from app.arbiter import Arbiter
+from app.core.arbiter import Arbiter
 from recorder.model import Command, EventKind, Mode
 
 IDLE = Command(0.0, 0.0)

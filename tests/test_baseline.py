@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from app.controllers.base import Controller
-from app.controllers.baseline import BaselineConfig, BaselineController
+from app.core.controllers.base import Controller
+from app.core.controllers.baseline import BaselineConfig, BaselineController
 from recorder.model import INVALID_READING, STOP, Observation, UwbReading
 
 CFG = BaselineConfig()

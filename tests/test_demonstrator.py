@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from app.controllers.base import Controller
+from app.core.controllers.base import Controller
 from app.sim.demonstrator import Demonstrator, DemonstratorConfig
 from app.sim.geometry import DEFAULT_MOUNTS, RadioMount
 from recorder.model import STOP, TICK_PERIOD_S, Command, Observation, UwbReading

@@ -11,10 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from app.core.runtime import LiveConfig, LiveRuntime
 from app.devices.config import HardwareConfigError, config_text, load_hardware_config
 from app.devices.emulate import ChairEmulator
 from app.devices.formats import radio_format
-from app.live import LiveConfig, LiveRuntime
 from app.sim.world import SimConfig
 from app.ui.status import hardware_rows
 from recorder.model import Mode
@@ -167,8 +167,8 @@ def test_the_real_motors_never_follow_the_simulated_leader(tmp_path: Path) -> No
 
 
 def test_a_stale_browser_command_does_not_silence_the_chairs_stick() -> None:
-    from app.operators import FirstOf
-    from app.ports import HumanInput
+    from app.core.operators import FirstOf
+    from app.core.ports import HumanInput
     from recorder.model import Command, Observation
 
     class Fixed:

@@ -10,13 +10,13 @@ from pathlib import Path
 
 import pytest
 
-from app.clock import RealTimeClock
-from app.controllers.baseline import BaselineController
+from app.core.clock import RealTimeClock
+from app.core.controllers.baseline import BaselineController
+from app.core.loop import ControlLoop
 from app.devices.emulate import ChairEmulator
 from app.devices.formats import FORMATS, radio_format
 from app.devices.serial_radio import RadioPortConfig, SerialRadio
 from app.devices.uwb_source import SerialUwbSource
-from app.loop import ControlLoop
 from recorder.model import Command, Mode, Tick, TickFlag
 from tests.live_helpers import wait_until
 

@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from app.core.safety import SafetyConfig
 from app.evaluation.metrics import run_series
 from app.evaluation.runner import EvaluateConfig, evaluate
 from app.experiments.table2 import Table2Config, format_table2, run_table2
-from app.safety import SafetyConfig
 from app.sim.uwb import SENSOR_PROFILES, UwbSensorConfig
 from app.simulate import SimulateConfig, run_simulation
 from recorder.model import Command, EventKind, Mode, Observation, TickFlag

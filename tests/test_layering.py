@@ -1,4 +1,4 @@
-"""Dependencies flow one way: recorder ← trainer ← app, and the UI imports the loop, never the reverse."""
+"""Dependencies flow one way: recorder ← trainer ← app; inside app, core ← ui ← cli."""
 
 from __future__ import annotations
 
@@ -36,13 +36,42 @@ def test_lower_layers_do_not_import_higher_ones(package: str):
     assert {k: v for k, v in offenders.items() if v} == {}
 
 
-def test_the_loop_does_not_import_the_ui():
+def _app_imports(path: Path) -> set[str]:
+    tree = ast.parse(path.read_text(), filename=str(path))
+    modules = {
+        n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module and n.level == 0
+    }
+    modules |= {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+    return {m for m in modules if m == "app" or m.startswith("app.")}
+
+
+APP_BOUNDARIES = {
+    "core": ("app.ui", "app.cli"),
+    "ui": ("app.cli",),
+    "sim": ("app.ui", "app.cli"),
+    "devices": ("app.ui", "app.cli"),
+    "evaluation": ("app.ui", "app.cli"),
+    "review": ("app.ui", "app.cli"),
+    "experiments": ("app.ui", "app.cli"),
+    "interop": ("app.ui", "app.cli"),
+}
+"""Inside ``app``: the real-time core imports neither the UI nor the command line; only the command line
+starts the UI; nothing but the command line imports the command line."""
+
+
+@pytest.mark.parametrize("package", sorted(APP_BOUNDARIES))
+def test_app_packages_keep_their_boundaries(package: str):
+    forbidden = APP_BOUNDARIES[package]
+    offenders = {
+        str(path.relative_to(ROOT)): sorted(m for m in _app_imports(path) if m.startswith(forbidden))
+        for path in (ROOT / "app" / package).rglob("*.py")
+    }
+    assert {k: v for k, v in offenders.items() if v} == {}
+
+
+def test_modules_at_the_top_of_app_import_neither_the_ui_nor_the_command_line():
     for path in (ROOT / "app").glob("*.py"):
-        if path.name.startswith("cli"):  # the command line starts the UI
-            continue
-        tree = ast.parse(path.read_text())
-        modules = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module}
-        assert not any(m.startswith("app.ui") for m in modules), path
+        assert not any(m.startswith(("app.ui", "app.cli")) for m in _app_imports(path)), path
 
 
 @pytest.mark.parametrize("argv", [["--help"], ["info", "--help"], ["info", "missing.mcap"]])

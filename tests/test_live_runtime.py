@@ -15,10 +15,10 @@ from pathlib import Path
 
 import pytest
 
-from app.clock import SimulatedClock
+from app.core.clock import SimulatedClock
+from app.core.recording import session_filename
+from app.core.runtime import LiveConfig, LiveRuntime, request_realtime
 from app.evaluation.shadow import shadow_session
-from app.live import LiveConfig, LiveRuntime, request_realtime
-from app.recording import session_filename
 from app.ui.controls import available_modes
 from app.ui.server import is_loopback, resolve_token
 from app.ui.state import LiveState
@@ -240,7 +240,7 @@ def test_save_the_last_60_s_before_any_tick_says_so(tmp_path: Path) -> None:
 def test_a_shadow_recording_attaches_the_policy_and_records_its_figures(tmp_path: Path) -> None:
     import json
 
-    from app.recording import SHADOW_RECORD
+    from app.core.recording import SHADOW_RECORD
     from recorder.reader import read_attachment
 
     runtime = LiveRuntime(LiveConfig(sessions=tmp_path, scenario="line"), clock=SimulatedClock())
@@ -268,7 +268,7 @@ def test_a_shadow_recording_attaches_the_policy_and_records_its_figures(tmp_path
 
 
 def test_free_path_never_reuses_a_name(tmp_path: Path) -> None:
-    from app.recording import free_path
+    from app.core.recording import free_path
 
     first = free_path(tmp_path, "walk", ".mcap")
     first.write_bytes(b"")

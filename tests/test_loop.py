@@ -9,9 +9,9 @@ import time
 
 import pytest
 
-from app.clock import RealTimeClock, SimulatedClock
-from app.loop import ControlLoop
-from app.ports import HumanInput
+from app.core.clock import RealTimeClock, SimulatedClock
+from app.core.loop import ControlLoop
+from app.core.ports import HumanInput
 from recorder.model import (
     TICK_PERIOD_S,
     Command,

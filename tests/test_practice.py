@@ -16,11 +16,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from app.clock import SimulatedClock
-from app.disturbance import DisturbanceConfig, OrnsteinUhlenbeck
-from app.live import LiveConfig, LiveRuntime
-from app.practice import PracticeRecoveries
-from app.safety import SafetyConfig, SafetyLayer
+from app.core.clock import SimulatedClock
+from app.core.disturbance import DisturbanceConfig, OrnsteinUhlenbeck
+from app.core.practice import PracticeRecoveries
+from app.core.runtime import LiveConfig, LiveRuntime
+from app.core.safety import SafetyConfig, SafetyLayer
 from app.sim.disturbance import DisturbedBase
 from app.ui.status import practice_rows
 from recorder.model import STOP, TICK_PERIOD_S, Command, EventKind, Mode, TickFlag
@@ -224,7 +224,8 @@ def test_a_practice_session_records_the_operators_command_its_events_and_a_diffe
 
 
 def test_followme_demo_and_run_take_practice(monkeypatch: pytest.MonkeyPatch) -> None:
-    from app import cli, cli_live
+    from app.cli import followme as cli
+    from app.cli import live as cli_live
 
     seen: list[LiveConfig] = []
 
@@ -236,7 +237,7 @@ def test_followme_demo_and_run_take_practice(monkeypatch: pytest.MonkeyPatch) ->
             seen.append(config)
             raise StopError
 
-    monkeypatch.setattr("app.live.LiveRuntime", Refuse)
+    monkeypatch.setattr("app.core.runtime.LiveRuntime", Refuse)
     for argv in (["demo", "--practice"], ["run", "--practice", "--base", "none"], ["demo"]):
         args: argparse.Namespace = cli._build_parser().parse_args(argv)
         with pytest.raises(StopError):

@@ -214,7 +214,7 @@ def test_metadata_is_checked(tmp_path: Path) -> None:
 def test_writer_stats_and_queue(tmp_path: Path) -> None:
     writer = SessionWriter(tmp_path / "q.mcap", {}, fsync=False)
     for tick in _ticks(100):
-        writer.on_tick(tick)  # the app.loop.TickSink interface
+        writer.on_tick(tick)  # the app.core.loop.TickSink interface
     assert writer.ticks_queued == 100 and writer.queue_depth >= 0
     stats = writer.close()
     assert stats.ticks == 100 and stats.messages >= 400 and stats.duration_s == pytest.approx(99 * 0.02)

@@ -87,8 +87,8 @@ def _mode(runtime: Any) -> Any:
 
 
 def test_a_retrained_policy_is_a_shadow_candidate_until_promoted(demo: Path, tmp_path: Path) -> None:
-    from app.clock import SimulatedClock
-    from app.live import LiveConfig, LiveRuntime
+    from app.core.clock import SimulatedClock
+    from app.core.runtime import LiveConfig, LiveRuntime
     from recorder.model import Mode
 
     runtime = LiveRuntime(

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from app.clock import SimulatedClock
-from app.live import LiveConfig, LiveRuntime
+from app.core.clock import SimulatedClock
+from app.core.runtime import LiveConfig, LiveRuntime
 from app.review.library import list_entry, scan_library
 from app.simulate import SimulateConfig, run_simulation
 from tests.conftest import write_crashed

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from app.cli_common import seed_list
+from app.cli.common import seed_list
 from app.experiments.robustness_report import MIN_DISTANCE_M, PAPER_LIMITS, judge
 from app.sim.scenarios import UNSEEN_COURSES, make_leader_path
 

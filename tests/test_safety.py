@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from app.safety import SafetyConfig, SafetyInput, SafetyLayer, SafetyOutput
+from app.core.safety import SafetyConfig, SafetyInput, SafetyLayer, SafetyOutput
 from recorder.model import Command, EventKind, TickFlag
 
 DT = 0.02

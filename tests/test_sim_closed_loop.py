@@ -14,8 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from app.controllers.base import Controller
-from app.controllers.baseline import BaselineController
+from app.core.controllers.base import Controller
+from app.core.controllers.baseline import BaselineController
 from app.sim.demonstrator import Demonstrator
 from app.sim.world import SimConfig, SimWorld
 from recorder.model import TICK_PERIOD_S

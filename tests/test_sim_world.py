@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from app.ports import Base, GroundTruthSource, UwbSource
+from app.core.ports import Base, GroundTruthSource, UwbSource
 from app.sim.path import LeaderPath
 from app.sim.uwb import UwbSensorConfig
 from app.sim.world import SimBase, SimConfig, SimUwbSource, SimWorld

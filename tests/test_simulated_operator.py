@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from app.clock import SimulatedClock
-from app.live import LiveConfig, LiveRuntime
+from app.core.clock import SimulatedClock
+from app.core.runtime import LiveConfig, LiveRuntime
 from recorder.model import Command, EventKind, Mode, Observation
 from recorder.reader import read_session
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from app.teleop import TeleopHub
+from app.core.teleop import TeleopHub
 from recorder.model import Command, Observation
 
 

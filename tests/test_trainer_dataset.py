@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 from mcap.writer import Writer
 
-from app.clock import SimulatedClock
-from app.controllers.baseline import BaselineController
-from app.loop import ControlLoop
-from app.ports import HumanInput
+from app.core.clock import SimulatedClock
+from app.core.controllers.baseline import BaselineController
+from app.core.loop import ControlLoop
+from app.core.ports import HumanInput
 from app.sim.demonstrator import Demonstrator
 from app.sim.geometry import DEFAULT_MOUNTS
 from app.sim.world import SimBase, SimConfig, SimUwbSource, SimWorld

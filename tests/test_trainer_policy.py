@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 import torch
 
-from app.clock import SimulatedClock
-from app.controllers.base import Controller
-from app.loop import ControlLoop
-from app.safety import SafetyLayer
+from app.core.clock import SimulatedClock
+from app.core.controllers.base import Controller
+from app.core.loop import ControlLoop
+from app.core.safety import SafetyLayer
 from app.sim.world import SimBase, SimConfig, SimUwbSource, SimWorld
 from recorder.model import STOP, Command, Mode, Observation, TickFlag, UwbReading
 from recorder.reader import read_session

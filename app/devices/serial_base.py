@@ -22,11 +22,11 @@ from typing import Any
 
 import serial
 
+from app.core.ports import HumanInput
 from app.devices import base_protocol as proto
 from app.devices.lines import LineBuffer
 from app.devices.measurement import ParserStats
 from app.devices.port_loop import serve_port
-from app.ports import HumanInput
 from recorder.model import Command, Observation
 
 log = logging.getLogger(__name__)

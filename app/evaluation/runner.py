@@ -31,7 +31,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
 
-from app.controllers.baseline import BaselineConfig
+from app.core.controllers.baseline import BaselineConfig
 from app.evaluation.metrics import RunMetrics, RunSeries, aggregate, run_metrics, run_series
 from app.sim.demonstrator import DemonstratorConfig
 from app.sim.uwb import UwbSensorConfig

@@ -39,7 +39,7 @@ How it drives, and why:
 
 It is stepped once per tick (``tick_period_s``, the loop's 50 Hz) and is deterministic: the same
 observations give the same commands. To play the human of a manual session, wrap it in
-:class:`app.operators.ScriptedOperator`.
+:class:`app.core.operators.ScriptedOperator`.
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 Behaviour cloning learns only the states the demonstrator visited; DART (Laskey et al., 2017) injects
 noise into what the chair executes while the demonstrator drives, and records its *intended* command,
-so the demonstrations show how to recover from the errors a policy will make (:mod:`app.disturbance`
+so the demonstrations show how to recover from the errors a policy will make (:mod:`app.core.disturbance`
 says more, and holds the noise itself).
 
 :class:`DisturbedBase` wraps the loop's actuator: the recorded command (human, applied) stays what the
@@ -11,20 +11,20 @@ forward speed and yaw rate (standard deviations and correlation time in :class:`
 A stop is never disturbed: when the safety layer (or the operator) says stop, the chair stops.
 
 The live chair does not use this wrapper: it adds the same process to the operator's command *before*
-the safety layer (:mod:`app.practice`), so every limit bounds what a real chair is told.
+the safety layer (:mod:`app.core.practice`), so every limit bounds what a real chair is told.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from app.disturbance import DisturbanceConfig, OrnsteinUhlenbeck
-from app.ports import Base
+from app.core.disturbance import DisturbanceConfig, OrnsteinUhlenbeck
+from app.core.ports import Base
 from recorder.model import Command
 
 
 class DisturbedBase:
-    """A :class:`~app.ports.Base` that executes each command plus the current disturbance."""
+    """A :class:`~app.core.ports.Base` that executes each command plus the current disturbance."""
 
     def __init__(self, base: Base, config: DisturbanceConfig, rng: np.random.Generator) -> None:
         self.base = base

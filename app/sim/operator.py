@@ -17,13 +17,13 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from app.ports import HumanInput, HumanSource
+from app.core.ports import HumanInput, HumanSource
 from app.sim.takeover import TakeoverSupervisor
 from recorder.model import Mode, Observation
 
 
 class SimulatedOperator:
-    """A :class:`~app.ports.HumanSource`: the browser operator if present, else the simulated one."""
+    """A :class:`~app.core.ports.HumanSource`: the browser operator if present, else the simulated one."""
 
     def __init__(
         self,

@@ -28,7 +28,7 @@ class Stream(enum.IntEnum):
     RADIO_2 = 2
     DISTURBANCE = 3
     PRACTICE = 4
-    """The live loop's "Practice recoveries" disturbance (:mod:`app.practice`)."""
+    """The live loop's "Practice recoveries" disturbance (:mod:`app.core.practice`)."""
 
 
 def stream_rng(seed: int, stream: Stream | int) -> np.random.Generator:

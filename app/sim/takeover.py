@@ -18,7 +18,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from app.ports import HumanInput
+from app.core.ports import HumanInput
 from app.sim.demonstrator import Demonstrator
 from app.sim.geometry import wrap_angle
 from app.sim.world import SimWorld
@@ -52,7 +52,7 @@ class TakeoverConfig:
 
 
 class TakeoverSupervisor:
-    """A :class:`~app.ports.HumanSource` that intervenes on a driving policy. Bind it to a loop first."""
+    """A :class:`~app.core.ports.HumanSource` that intervenes on a driving policy. Bind it to a loop first."""
 
     def __init__(self, demonstrator: Demonstrator, truth: SimWorld, config: TakeoverConfig) -> None:
         self.demonstrator = demonstrator

@@ -6,7 +6,7 @@ and each radio takes every sample due on the way, at its own 50 Hz schedule, wit
 interpolated within the step and the leader's taken at the sample's exact time. ``observe(t)`` is what
 the loop reads: each radio's latest reading and its age.
 
-The loop adapters at the bottom plug a world into ``app.ports``: :class:`SimUwbSource` (the radios),
+The loop adapters at the bottom plug a world into ``app.core.ports``: :class:`SimUwbSource` (the radios),
 :class:`SimBase` (the actuator); the world itself is the ``GroundTruthSource``. The loop's clock decides
 the times; the world only refuses to go backwards.
 """

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import viser
 
-from app.live import LiveRuntime
+from app.core.runtime import LiveRuntime
 from recorder.model import Mode
 
 ALL_MODES = ("manual", "shadow", "autonomous", "baseline")

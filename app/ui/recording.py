@@ -1,7 +1,7 @@
 """Recording panel: session name, operator notes, practice recoveries, start / stop, this run's sessions.
 
 "Practice recoveries" (off by default, ``--practice`` starts it on) makes the chair drift a little
-while the operator drives in manual or shadow (:mod:`app.practice`, inside the safety layer's limits),
+while the operator drives in manual or shadow (:mod:`app.core.practice`, inside the safety layer's limits),
 so the demonstrations recorded show how to correct a drift, as the simulator's perturbed ones do.
 """
 
@@ -13,7 +13,7 @@ from pathlib import Path
 
 import viser
 
-from app.recording import RecordingControl
+from app.core.recording import RecordingControl
 
 PRACTICE_LABEL = "Practice recoveries"
 PRACTICE_HINT = "The chair drifts a little while you drive; correct it, and the policy learns how to recover."

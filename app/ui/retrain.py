@@ -16,7 +16,7 @@ from typing import Any
 
 import viser
 
-from app.live import LiveRuntime
+from app.core.runtime import LiveRuntime
 from app.retrain import RetrainRequest, RetrainStatus, todays_sessions
 from recorder.labels import LabelsError, labels_path, load_labels
 from recorder.model import Mode

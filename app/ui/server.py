@@ -18,7 +18,7 @@ import threading
 from dataclasses import dataclass
 from typing import Any
 
-from app.live import LiveRuntime
+from app.core.runtime import LiveRuntime
 from app.ui.controls import ControlsPanel
 from app.ui.gateway import Gateway
 from app.ui.plots import PlotsPanel

@@ -11,7 +11,7 @@ import math
 
 import viser
 
-from app.live import LiveRuntime
+from app.core.runtime import LiveRuntime
 
 
 def _f(value: float, fmt: str) -> str:

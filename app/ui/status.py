@@ -6,7 +6,7 @@ import math
 
 import viser
 
-from app.live import LiveRuntime
+from app.core.runtime import LiveRuntime
 from app.ui.state import LiveState
 from recorder.model import TickFlag
 

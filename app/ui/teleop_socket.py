@@ -1,6 +1,6 @@
 """The teleop page and its socket (``/teleop/ws``), as the live UI's part of the gateway's site.
 
-The socket carries JSON messages between a browser operator and the :class:`~app.teleop.TeleopHub`
+The socket carries JSON messages between a browser operator and the :class:`~app.core.teleop.TeleopHub`
 (see ``docs/ui.md``): commands with sequence numbers and the deadman, taking and releasing control,
 the e-stop and pings from the page; a welcome, acknowledgements and, 20 times a second, what the
 chair applied and who drives, to the page.
@@ -18,7 +18,7 @@ from urllib.parse import parse_qs, urlsplit
 import websockets
 from websockets.asyncio.server import ServerConnection
 
-from app.teleop import TeleopHub
+from app.core.teleop import TeleopHub
 from app.ui.gateway import CSS, HTML, JAVASCRIPT, Site
 
 TELEOP_SOCKET = "/teleop/ws"

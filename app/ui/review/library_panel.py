@@ -11,7 +11,7 @@ from pathlib import Path
 
 import viser
 
-from app.recording import free_path
+from app.core.recording import free_path
 from app.review.library import LibraryEntry, duration_text, modes_text, notable, scan_library
 from recorder.labels import labels_path
 

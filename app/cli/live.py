@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from app.cli_common import (
+from app.cli.common import (
     EXIT_OK,
     BadInputError,
     add_serve_arguments,
@@ -105,7 +105,7 @@ def _ports(args: argparse.Namespace, hardware: Path | None) -> tuple[str, str]:
 
 
 def cmd_live(args: argparse.Namespace) -> int:
-    from app.live import LiveConfig, LiveRuntime
+    from app.core.runtime import LiveConfig, LiveRuntime
     from app.ui.server import LiveUI, UiConfig
 
     hardware = getattr(args, "config", None)

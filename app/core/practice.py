@@ -1,7 +1,7 @@
 """Practice recoveries: the simulator's DART disturbance for a person demonstrating on a live chair.
 
 The recommended demonstration recipe records perturbed demonstrations: the chair executes the
-operator's command plus a slowly varying disturbance (:mod:`app.disturbance`: 0.15 m/s, 0.15 rad/s,
+operator's command plus a slowly varying disturbance (:mod:`app.core.disturbance`: 0.15 m/s, 0.15 rad/s,
 0.6 s correlation) while the recorded command stays the operator's intention, so the demonstrations
 show how to recover from drifting off. In the simulator :class:`~app.sim.disturbance.DisturbedBase`
 does it behind the safety layer; on a real chair nothing may get past that layer, so here the loop adds
@@ -32,7 +32,7 @@ from dataclasses import asdict
 
 import numpy as np
 
-from app.disturbance import DisturbanceConfig, OrnsteinUhlenbeck
+from app.core.disturbance import DisturbanceConfig, OrnsteinUhlenbeck
 from recorder.model import Command, Event, EventKind, Mode
 
 STILL_V = 0.02

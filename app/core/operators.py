@@ -8,13 +8,13 @@ the loop's watchdog, arbiter and safety layer treat them exactly as they would a
 
 from __future__ import annotations
 
-from app.controllers.base import Controller
-from app.ports import HumanInput, HumanSource
+from app.core.controllers.base import Controller
+from app.core.ports import HumanInput, HumanSource
 from recorder.model import Observation
 
 
 class ScriptedOperator:
-    """A :class:`~app.ports.HumanSource` that answers every tick with a controller's command."""
+    """A :class:`~app.core.ports.HumanSource` that answers every tick with a controller's command."""
 
     def __init__(self, controller: Controller, source: str = "demonstrator") -> None:
         self.controller = controller

@@ -6,7 +6,7 @@ Each tick, on the loop's own thread::
         ─► safety ─► base.apply
                  └─► sinks (recorder, UI)
 
-``practice`` (:mod:`app.practice`, off unless asked for) adds a small disturbance to the operator's
+``practice`` (:mod:`app.core.practice`, off unless asked for) adds a small disturbance to the operator's
 command in ``manual`` and ``shadow``, before the safety layer, so that every limit and stop bounds it;
 the tick records the operator's command as it came and what was applied.
 
@@ -33,12 +33,12 @@ from typing import Protocol
 
 import numpy as np
 
-from app.arbiter import Arbiter
-from app.clock import Clock
-from app.controllers.base import Controller
-from app.ports import Base, GroundTruthSource, HumanSource, UwbSource
-from app.practice import PracticeRecoveries
-from app.safety import SafetyInput, SafetyLayer
+from app.core.arbiter import Arbiter
+from app.core.clock import Clock
+from app.core.controllers.base import Controller
+from app.core.ports import Base, GroundTruthSource, HumanSource, UwbSource
+from app.core.practice import PracticeRecoveries
+from app.core.safety import SafetyInput, SafetyLayer
 from recorder.model import STOP, Command, Event, EventKind, Mode, Observation, Tick, TickFlag
 
 log = logging.getLogger(__name__)

@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from app.cli_common import EXIT_OK, BadInputError, add_json, emit
+from app.cli.common import EXIT_OK, BadInputError, add_json, emit
 
 
 def add_parsers(sub: Any) -> None:

@@ -19,8 +19,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+from app.core.loop import ControlLoop
 from app.evaluation.shadow import ShadowTracker
-from app.loop import ControlLoop
 from recorder.writer import SessionWriter, WriterStats
 
 

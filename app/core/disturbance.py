@@ -11,7 +11,7 @@ This module is the noise, and nothing else: :class:`DisturbanceConfig` (its size
 
 * the simulator's :class:`~app.sim.disturbance.DisturbedBase` wraps the actuator (after the safety
   layer; the recorded applied command stays what the safety layer decided);
-* the loop's :class:`~app.practice.PracticeRecoveries` ("Practice recoveries" in the live UI) adds it
+* the loop's :class:`~app.core.practice.PracticeRecoveries` ("Practice recoveries" in the live UI) adds it
   to the operator's command *before* the safety layer, so a real chair stays within every limit.
 """
 

@@ -1,6 +1,6 @@
 """The browser operator: who may drive, what the driver last commanded, and when it arrived.
 
-:class:`TeleopHub` is the :class:`~app.ports.HumanSource` behind every browser. It knows nothing of
+:class:`TeleopHub` is the :class:`~app.core.ports.HumanSource` behind every browser. It knows nothing of
 sockets (the gateway, :mod:`app.ui.gateway`, feeds it parsed messages), so its rules are tested
 directly:
 
@@ -28,7 +28,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from app.ports import HumanInput
+from app.core.ports import HumanInput
 from recorder.model import Command, Observation
 
 

@@ -2,8 +2,8 @@
 
 :class:`LiveRuntime` is what ``followme demo`` and ``followme run`` start before the UI: it builds
 the ports from a :class:`LiveConfig` (the simulator's radios and chair, or no base at all), puts the
-browser operator (:class:`~app.teleop.TeleopHub`) in the human's seat, runs
-:class:`~app.loop.ControlLoop` on a :class:`~app.clock.RealTimeClock` in a thread, and offers the
+browser operator (:class:`~app.core.teleop.TeleopHub`) in the human's seat, runs
+:class:`~app.core.loop.ControlLoop` on a :class:`~app.core.clock.RealTimeClock` in a thread, and offers the
 handful of actions the UI needs (mode, e-stop, policy, recording). The UI imports this module; this
 module never imports the UI's panels.
 
@@ -33,27 +33,27 @@ import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from app.clock import Clock, RealTimeClock
-from app.controllers.base import Controller
-from app.controllers.baseline import BaselineConfig, BaselineController
+from app.core.clock import Clock, RealTimeClock
+from app.core.controllers.base import Controller
+from app.core.controllers.baseline import BaselineConfig, BaselineController
+from app.core.disturbance import DisturbanceConfig
+from app.core.loop import ControlLoop, LoopStats, TickSink
+from app.core.operators import FirstOf
+from app.core.ports import Base, HumanSource, UwbSource
+from app.core.practice import PracticeRecoveries
+from app.core.recording import RecordingControl, free_path, timestamped_stem
+from app.core.replay_buffer import TickRing
+from app.core.safety import SafetyConfig, SafetyLayer
+from app.core.teleop import TeleopHub
 from app.devices.hardware import Hardware
-from app.disturbance import DisturbanceConfig
 from app.evaluation.shadow import ShadowTracker, TimedController
-from app.loop import ControlLoop, LoopStats, TickSink
-from app.operators import FirstOf
-from app.ports import Base, HumanSource, UwbSource
-from app.practice import PracticeRecoveries
-from app.recording import RecordingControl, free_path, timestamped_stem
-from app.replay_buffer import TickRing
 from app.retrain import PolicyRegistry, RetrainJob, RetrainRequest, RetrainStatus
-from app.safety import SafetyConfig, SafetyLayer
 from app.sim.demonstrator import Demonstrator, DemonstratorConfig
 from app.sim.geometry import RadioMount
 from app.sim.operator import SimulatedOperator
 from app.sim.seeding import Stream, stream_rng
 from app.sim.takeover import TakeoverConfig, TakeoverSupervisor
 from app.sim.world import SimBase, SimConfig, SimUwbSource, SimWorld
-from app.teleop import TeleopHub
 from recorder.model import Command, Mode
 
 log = logging.getLogger(__name__)
@@ -82,7 +82,7 @@ def request_realtime(priority: int) -> str:
 
 
 class NullBase:
-    """A :class:`~app.ports.Base` that moves nothing: the UI and recording without a chair."""
+    """A :class:`~app.core.ports.Base` that moves nothing: the UI and recording without a chair."""
 
     def __init__(self) -> None:
         self.last = Command()
@@ -123,7 +123,7 @@ class LiveConfig:
     operator (:mod:`app.sim.operator`) drives when nobody holds the deadman, and supervises policies."""
     practice: bool = False
     """Start with "practice recoveries" on (``--practice``): the operator's command in manual and
-    shadow gets a small disturbance before the safety layer (:mod:`app.practice`)."""
+    shadow gets a small disturbance before the safety layer (:mod:`app.core.practice`)."""
     practice_disturbance: DisturbanceConfig = field(default_factory=DisturbanceConfig)
     """Its size and pace (the simulator's DART defaults); seeded from ``seed``."""
 

@@ -13,7 +13,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from app.cli_common import (
+from app.cli.common import (
     EXIT_OK,
     BadInputError,
     add_json,

@@ -21,7 +21,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from app.cli_common import (
+from app.cli.common import (
     EXIT_BAD_INPUT,
     EXIT_FAILURE,
     EXIT_OK,
@@ -32,18 +32,18 @@ from app.cli_common import (
     positive_float,
     positive_int,
 )
-from app.cli_devices import add_parsers as add_device_parsers
-from app.cli_devices import cmd_emulate
-from app.cli_experiments import add_parsers as add_experiment_parsers
-from app.cli_experiments import cmd_dagger, cmd_evaluate, cmd_shadow, cmd_table1, cmd_table2
-from app.cli_interop import add_parsers as add_interop_parsers
-from app.cli_interop import cmd_export, cmd_import
-from app.cli_live import add_parsers as add_live_parsers
-from app.cli_live import cmd_live
-from app.cli_review import add_parsers as add_review_parsers
-from app.cli_review import cmd_compare, cmd_review
-from app.cli_robustness import add_parsers as add_robustness_parsers
-from app.cli_robustness import cmd_robustness
+from app.cli.devices import add_parsers as add_device_parsers
+from app.cli.devices import cmd_emulate
+from app.cli.experiments import add_parsers as add_experiment_parsers
+from app.cli.experiments import cmd_dagger, cmd_evaluate, cmd_shadow, cmd_table1, cmd_table2
+from app.cli.interop import add_parsers as add_interop_parsers
+from app.cli.interop import cmd_export, cmd_import
+from app.cli.live import add_parsers as add_live_parsers
+from app.cli.live import cmd_live
+from app.cli.review import add_parsers as add_review_parsers
+from app.cli.review import cmd_compare, cmd_review
+from app.cli.robustness import add_parsers as add_robustness_parsers
+from app.cli.robustness import cmd_robustness
 
 
 def _build_parser() -> argparse.ArgumentParser:
@@ -181,7 +181,7 @@ def _check_output(path: Path, overwrite: bool) -> None:
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    from app.controllers.baseline import BaselineConfig
+    from app.core.controllers.baseline import BaselineConfig
     from app.simulate import SimulateConfig, run_simulation
 
     _check_output(args.out, args.overwrite)

@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from app.cli_common import (
+from app.cli.common import (
     EXIT_OK,
     BadInputError,
     add_json,
