@@ -201,7 +201,7 @@ class SessionWriter:
         self._queue.put(tick)
 
     def on_tick(self, tick: Tick) -> None:
-        """The ``app.loop.TickSink`` interface: the same as :meth:`write`."""
+        """The ``app.core.loop.TickSink`` interface: the same as :meth:`write`."""
         self.write(tick)
 
     def set_notes(self, text: str) -> None:

@@ -47,7 +47,7 @@ FEATURES: dict[InputSet, tuple[str, ...]] = {
 }
 OUTPUTS = ("v", "omega")
 DEFAULT_MAX_UWB_AGE_S = 0.15
-"""Equal to ``app.safety.SafetyConfig.uwb_max_age_s`` (the trainer may not import ``app``)."""
+"""Equal to ``app.core.safety.SafetyConfig.uwb_max_age_s`` (the trainer may not import ``app``)."""
 
 DROP_REASONS = ("range_invalid", "aoa_invalid", "stale_uwb", "nonfinite_uwb")
 """Why a tick's observation is unusable, in the order the checks are made (a tick counts once)."""

@@ -1,6 +1,6 @@
 """``PolicyController``: a trained checkpoint as a controller of the 50 Hz loop.
 
-It satisfies ``app.controllers.base.Controller`` structurally (``reset()``, ``step(observation) ->
+It satisfies ``app.core.controllers.base.Controller`` structurally (``reset()``, ``step(observation) ->
 Command``) without importing ``app``, and it runs on numpy alone: no torch thread pool in the loop
 process, milliseconds to load.
 
