@@ -1,5 +1,7 @@
 """Retraining beside a live chair: training in its own process, and the folder of every policy trained.
 
+:class:`RetrainManager` runs one job at a time for the UI and hands the result to the core.
+
 :class:`RetrainJob` trains in a *spawned* process with one torch thread under ``SCHED_IDLE``, so the
 50 Hz loop keeps its interpreter and its cores (torch's worker threads busy-wait; in the same
 process, or with every core, training starves the loop; at nice +10 it still cost the loop ticks,
@@ -23,9 +25,10 @@ import queue
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 from app.core.recording import free_path, timestamped_stem
+from recorder.model import Mode
 
 
 @dataclass(frozen=True)
@@ -229,6 +232,59 @@ class PolicyRegistry:
         return entry
 
 
+class PolicyLoader(Protocol):
+    """What a retrain needs of the chair: its mode, and loading a checkpoint (the core's client)."""
+
+    @property
+    def mode(self) -> Mode: ...
+
+    def load_policy(self, path: Path, *, candidate: bool = False, mode: Mode | None = None) -> None: ...
+
+
+class RetrainManager:
+    """One retrain at a time beside a live chair, and the registry of every policy trained.
+
+    It lives in the UI's process, never the core's: training takes whole cores for minutes, and the
+    chair only hears the result, "load this checkpoint as a candidate".
+    """
+
+    def __init__(self, chair: PolicyLoader, policies: Path) -> None:
+        self.chair = chair
+        self.registry = PolicyRegistry(policies)
+        self.job: RetrainJob | None = None
+
+    def start(self, request: RetrainRequest) -> RetrainJob:
+        """Train in a child process (``RuntimeError`` while another retrain runs)."""
+        if self.job is not None and self.job.status.state == "running":
+            raise RuntimeError("a retrain is already running")
+        if not request.sessions:
+            raise ValueError("choose at least one session to train on")
+        name = request.name or f"{request.model}-{request.inputs}-{request.weighting}"
+        self.job = RetrainJob(request, self.registry.new_path(name))
+        return self.job
+
+    def poll(self) -> RetrainStatus | None:
+        """Progress of the current retrain; when it is done, register it and load it as the candidate.
+
+        The candidate predicts in shadow mode (the mode switches to shadow unless the chair is driving
+        autonomously, which a retrain never interrupts); it drives only once promoted.
+        """
+        job = self.job
+        if job is None:
+            return None
+        before = job.status.state
+        status = job.poll()
+        if before == "running" and status.state == "done":
+            self.registry.add(job.request, status)
+            if self.chair.mode is not Mode.AUTONOMOUS:
+                self.chair.load_policy(Path(status.checkpoint), candidate=True, mode=Mode.SHADOW)
+        return status
+
+    def cancel(self) -> None:
+        if self.job is not None and self.job.status.state == "running":
+            self.job.cancel()
+
+
 def todays_sessions(folder: Path) -> list[Path]:
     """The sessions in ``folder`` recorded today (the Retrain panel's default), oldest first; a crashed
     file that ``followme review`` recovered is represented by its ``-recovered`` copy alone."""
@@ -244,4 +300,13 @@ def todays_sessions(folder: Path) -> list[Path]:
     return sorted(found, key=lambda p: p.stat().st_mtime)
 
 
-__all__ = ["PolicyRegistry", "RetrainJob", "RetrainRequest", "RetrainStatus", "todays_sessions", "yield_cpu"]
+__all__ = [
+    "PolicyLoader",
+    "PolicyRegistry",
+    "RetrainJob",
+    "RetrainManager",
+    "RetrainRequest",
+    "RetrainStatus",
+    "todays_sessions",
+    "yield_cpu",
+]

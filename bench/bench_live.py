@@ -1,27 +1,28 @@
-"""Live UI benchmarks: teleop latency, loop lateness with a browser connected, memory over a session.
+"""Live chair benchmarks: teleop latency, loop lateness beside a UI, a browser and a CPU hog, memory.
 
-Run: ``python bench/bench_live.py [--presses 200] [--lateness-seconds 60] [--memory-minutes 30]``
+Run: ``python bench/bench_live.py [--presses 200] [--lateness-seconds 60] [--memory-minutes 60]``
 
-Everything is real: the simulator on the real-time 50 Hz loop, the viser UI behind the gateway, Debian's
+Everything is real and arranged as ``followme demo`` runs it: the core (simulator, 50 Hz loop, safety,
+recorder) in its own process (``app.core.process``, ``SCHED_FIFO`` when permitted), and in this process
+the viser UI behind the gateway, attached to the core over its socket and tick ring, with Debian's
 Chromium (headless, software WebGL) driven by Playwright on the same 2-core machine.
 
 1. **Key press → command applied in the loop**, over ``--presses`` presses on localhost: from the
-   moment Playwright presses W in the page to the first loop tick that applies a forward speed
-   (a sink on the loop thread timestamps it). Measured on the standalone teleop page (what a phone
-   shows) and on the teleop panel inside the viser UI. Peer in the same run: a Python WebSocket
-   client sending the same command message, i.e. the floor set by the loop's 20 ms tick grid.
+   moment Playwright presses W in the page (wall clock) to the first core tick that applies a forward
+   speed (that tick's own wall time: its slot plus its lateness, read from the ring). On the standalone
+   teleop page (what a phone shows) and on the teleop panel inside the viser UI. Peer in the same run:
+   a Python WebSocket client sending the same command message, the floor set by the 20 ms tick grid.
    Target: p95 ≤ 30 ms.
-2. **Loop lateness at 50 Hz** with one browser showing the viser UI (scene at 25 Hz, status, plots),
-   the teleop panel driving and the session recording; then the same with an LSTM-RA policy predicting
-   in shadow mode, whose step time is reported too (issue 3's target: p99 ≤ 0.5 ms while the loop,
-   recorder and UI run); then the same while LSTM retrains run back to back in their child process
-   (issue 6). The last two rows repeat shadow and retrain with the browser held to the second core
-   (``sched_setaffinity``), standing in for the tablet or phone that shows the UI in the field: a
-   software-rendering Chromium on the chair's own two cores is this machine's artefact, not the
-   field's. Peer: the same loop, recording, with no UI and no browser. Target p99 ≤ 2 ms.
-3. **Memory** (``--memory-minutes``, 0 to skip): this process's resident size sampled every 30 s
-   over a real-time session with the browser connected, driving on and off and recording. Target: no
-   growth beyond 50 MB after the first minute.
+2. **Loop lateness at 50 Hz, recording**, each row ``--lateness-seconds`` long: the browser showing the
+   viser UI (scene at 25 Hz, status, plots) with the teleop panel driving; then with an LSTM-RA policy in
+   shadow (its step time reported too); then with LSTM retrains back to back in their child process;
+   then with a plain CPU hog at normal priority on every core. Figures from the recorded session itself
+   (``TickState.lateness``; skipped ticks are gaps in the stamps), and the core's CPU share. Peer: the
+   core recording alone, no UI and no browser. Targets: p99 ≤ 1.0 ms, skipped ≤ 0.1 %, policy step
+   p99 ≤ 0.3 ms.
+3. **Memory** (``--memory-minutes``, 0 to skip): the resident size of both processes, sampled every
+   30 s over a real-time session with the browser connected, driving on and off and recording. Target:
+   growth ≤ 50 MB after the first minute, both processes together.
 """
 
 from __future__ import annotations
@@ -30,19 +31,24 @@ import argparse
 import json
 import os
 import random
+import subprocess
 import sys
 import tempfile
 import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from app.core.runtime import LiveConfig, LiveRuntime
-from app.evaluation.shadow import ShadowTracker, TimedController
+from app.core.process import core_address, spawn_core
+from app.core.runtime import LiveConfig
+from app.ui.core_client import CoreClient
 from app.ui.server import LiveUI, UiConfig
 from recorder.model import TICK_PERIOD_S, Mode, Tick
+from recorder.reader import read_session
 from tests.browser import chromium
 
 
@@ -60,7 +66,8 @@ def lstm_checkpoint(folder: Path) -> Path:
 
 
 class ForwardWatch:
-    """Tick sink: wall time (perf_counter) of the first tick applying v > 0 after ``arm()``."""
+    """Tick sink (fed from the core's ring): the wall time at which the core ran the first tick that
+    applied v > 0 after ``arm()``, from the tick itself (its grid slot plus its lateness)."""
 
     def __init__(self) -> None:
         self._armed = False
@@ -74,13 +81,13 @@ class ForwardWatch:
 
     def on_tick(self, tick: Tick) -> None:
         if self._armed and tick.applied.v > 0.0:
-            self.hit_at = time.perf_counter()
+            self.hit_at = tick.stamp_ns * 1e-9 + tick.lateness_s
             self._armed = False
             self.event.set()
 
 
 def _stopped(ui: LiveUI) -> bool:
-    tick = ui.runtime.loop.last_tick
+    tick = ui.runtime.last_tick
     return tick is not None and tick.applied.v == 0.0
 
 
@@ -101,7 +108,7 @@ def press_latencies(ui: LiveUI, watch: ForwardWatch, press: Any, release: Any, n
         _wait(lambda: _stopped(ui), 2.0)
         time.sleep(rng.uniform(0.03, 0.07))  # a random phase against the 20 ms tick grid
         watch.arm()
-        start = time.perf_counter()
+        start = time.time()
         press()
         if watch.event.wait(2.0) and watch.hit_at is not None:
             out.append((watch.hit_at - start) * 1e3)
@@ -129,23 +136,60 @@ def _stats(values: list[float]) -> str:
     return f"{np.percentile(a, 50):6.1f} | {np.percentile(a, 95):6.1f} | {a.max():6.1f} | {len(a)}"
 
 
-def rss_mb() -> float:
-    for line in Path("/proc/self/status").read_text().splitlines():
+def rss_mb(pid: int | str = "self") -> float:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
         if line.startswith("VmRSS:"):
             return int(line.split()[1]) / 1024.0
     return float("nan")
 
 
+def cpu_seconds(pid: int) -> float:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+@contextmanager
+def chair(
+    sessions: Path,
+    *,
+    ui: bool = True,
+    policy: Path | None = None,
+    scenario: str = "random",
+    duration_s: float = 3600,
+) -> Iterator[tuple[CoreClient, LiveUI | None]]:
+    """A core process and, with ``ui``, the viser UI in this process attached to it."""
+    config = LiveConfig(
+        sessions=sessions,
+        policies=sessions / "policies",
+        scenario=scenario,
+        policy=policy,
+        duration_s=duration_s,
+    )
+    process = spawn_core(config)
+    client = CoreClient(core_address(sessions), process=process)
+    client.wait_for_status()
+    live = LiveUI(client, UiConfig(port=0, scene_hz=float(os.environ.get("SCENE_HZ", "25")))) if ui else None
+    if live is not None:
+        live.start()
+    try:
+        yield client, live
+    finally:
+        if live is not None:
+            live.close()
+        if not client.lost:
+            client.shutdown()
+        client.close()
+        if process.poll() is None:
+            process.kill()
+
+
 def bench_latency(browser: Any, sessions: Path, presses: int) -> None:
     print(f"\n## Key press → command applied in the loop ({presses} presses, ms)\n")
     print("| client | p50 | p95 | max | n |\n|---|---|---|---|---|")
-    runtime = LiveRuntime(LiveConfig(sessions=sessions, scenario="line"))
-    ui = LiveUI(runtime, UiConfig(port=0, scene_hz=float(__import__("os").environ.get("SCENE_HZ", 25))))
     watch = ForwardWatch()
-    runtime.loop.add_sink_now(watch)
-    ui.start()
-    runtime.start()
-    try:
+    with chair(sessions / "latency", scenario="line") as (client, ui):
+        assert ui is not None
+        client.add_sink(watch)
         press, release, ws = socket_presser(ui)
         peer = press_latencies(ui, watch, press, release, presses)
         ws.close()
@@ -157,7 +201,7 @@ def bench_latency(browser: Any, sessions: Path, presses: int) -> None:
             ui, watch, lambda: page.keyboard.down("w"), lambda: page.keyboard.up("w"), presses
         )
         page.close()
-        _wait(lambda: not ui.runtime.hub.clients, 2.0)
+        _wait(lambda: not client.hub.clients, 2.0)
         page = browser.new_page(viewport={"width": 1280, "height": 900})
         page.goto(ui.url)
         frame = page.frame_locator("iframe[title=teleop]")
@@ -167,33 +211,30 @@ def bench_latency(browser: Any, sessions: Path, presses: int) -> None:
             ui, watch, lambda: page.keyboard.down("w"), lambda: page.keyboard.up("w"), presses
         )
         page.close()
-    finally:
-        ui.close()
-        runtime.close()
     print(f"| peer: Python WebSocket client | {_stats(peer)} |")
     print(f"| teleop page, standalone (phone) | {_stats(alone)} |")
     print(f"| teleop panel inside the viser UI | {_stats(embedded)} |")
 
 
-def hold_browser_to(cpus: set[int]) -> int:
-    """Restrict every Chromium process and thread to ``cpus`` (later renderers inherit it); returns
-    how many threads were moved."""
-    moved = 0
-    for pid in filter(str.isdigit, os.listdir("/proc")):
-        try:
-            command = Path(f"/proc/{pid}/cmdline").read_bytes()
-            threads = os.listdir(f"/proc/{pid}/task")
-        except OSError:
-            continue
-        if b"chrom" not in command:
-            continue
-        for thread in threads:
-            try:
-                os.sched_setaffinity(int(thread), cpus)
-                moved += 1
-            except OSError:
-                pass
-    return moved
+def session_lateness(path: Path) -> dict[str, float]:
+    """Lateness and skipped ticks as the recorded session shows them."""
+    arrays = read_session(path)
+    late = arrays.lateness * 1e3
+    steps = np.diff(arrays.stamp_ns) / (TICK_PERIOD_S * 1e9)
+    skipped = float(np.clip(np.round(steps) - 1, 0, None).sum())
+    return {
+        "p50": float(np.percentile(late, 50)),
+        "p99": float(np.percentile(late, 99)),
+        "max": float(late.max()),
+        "ticks": float(len(late)),
+        "skipped": skipped,
+        "skipped_pct": 100.0 * skipped / (len(late) + skipped),
+    }
+
+
+def hogs(count: int) -> list[subprocess.Popen[bytes]]:
+    """Plain CPU hogs at normal priority (what another ``followme train`` would be)."""
+    return [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(count)]
 
 
 def _lateness(
@@ -201,25 +242,15 @@ def _lateness(
     sessions: Path,
     browser: Any | None,
     policy: Path | None = None,
+    *,
     retrain_on: Path | None = None,
+    hog: int = 0,
 ) -> dict[str, float]:
-    runtime = LiveRuntime(LiveConfig(sessions=sessions, policies=sessions / "policies", scenario="random"))
-    ui = LiveUI(runtime, UiConfig(port=0)) if browser is not None else None
-    if ui is not None:
-        ui.start()
-    runtime.start()
-    page = None
-    timer: ShadowTracker | None = None
-    try:
+    row = sessions / f"row-{time.monotonic_ns()}"
+    with chair(row, ui=browser is not None, policy=policy) as (client, ui):
+        page = None
         if policy is not None:
-            from trainer.policy import PolicyController
-
-            # its step window holds exactly the measured stretch: the steps before it drop out
-            timer = ShadowTracker(step_window=round(seconds / TICK_PERIOD_S))
-            runtime.loop.set_policy(TimedController(PolicyController.load(policy), timer))
-            _wait(lambda: runtime.has_policy, 2.0)
-            runtime.request_mode(Mode.SHADOW)
-        runtime.recording.start("bench-lateness")
+            client.request_mode(Mode.SHADOW)
         if ui is not None and browser is not None:
             page = browser.new_page(viewport={"width": 1280, "height": 900})
             page.goto(ui.url)
@@ -230,101 +261,90 @@ def _lateness(
         retrains = 0
 
         def retrain() -> Any:
-            # LSTM retrains back to back in their child process, the whole window long
             from app.retrain import RetrainRequest
 
             nonlocal retrains
             retrains += 1
-            request = RetrainRequest(sessions=(str(retrain_on),), model="lstm", epochs=500)
-            return runtime.start_retrain(request)
+            assert ui is not None
+            return ui.retraining.start(RetrainRequest(sessions=(str(retrain_on),), model="lstm", epochs=500))
 
         job = retrain() if retrain_on is not None else None
         if job is not None:
             _wait(lambda: job.poll().epoch >= 1, 120.0)
-        runtime.loop.stats.lateness_s.clear()
-        skipped0 = runtime.loop.stats.skipped
-        cpu0, wall0 = time.process_time(), time.perf_counter()
+        hogging = hogs(hog)
+        time.sleep(2.0 if hog else 0.5)
+        path = client.recording.start("bench-lateness")
+        cpu0, wall0 = cpu_seconds(client.pid), time.perf_counter()
         end = time.monotonic() + seconds
         while time.monotonic() < end:
             time.sleep(0.05)
-            status = runtime.poll_retrain() if job is not None else None
-            if status is not None and status.state != "running":  # done (now the shadow candidate)
+            status = ui.retraining.poll() if ui is not None and job is not None else None
+            if status is not None and status.state != "running":
                 job = retrain()
+        cpu = (cpu_seconds(client.pid) - cpu0) / (time.perf_counter() - wall0)
+        client.recording.stop()
+        shadow = client.shadow_metrics()
+        for process in hogging:
+            process.kill()
+            process.wait()
         if job is not None and job.poll().state == "running":
             job.cancel()
-        cpu = (time.process_time() - cpu0) / (time.perf_counter() - wall0)
-        late = np.asarray(runtime.loop.stats.lateness_s) * 1e3
         if page is not None:
             page.keyboard.up("w")
             page.close()
-        runtime.recording.stop()
-    finally:
-        if ui is not None:
-            ui.close()
-        runtime.close()
-    steps = timer.metrics() if timer is not None else None
+        scheduling = client.scheduling
+    figures = session_lateness(path)
     return {
-        "step_p50_us": steps.step_p50_us if steps is not None else float("nan"),
-        "step_p99_us": steps.step_p99_us if steps is not None else float("nan"),
-        "p50": float(np.percentile(late, 50)),
-        "p99": float(np.percentile(late, 99)),
-        "max": float(late.max()),
-        "ticks": float(len(late)),
+        **figures,
+        "step_p50_us": shadow.step_p50_us if shadow is not None else float("nan"),
+        "step_p99_us": shadow.step_p99_us if shadow is not None else float("nan"),
         "cpu": cpu * 100,
-        "skipped": float(runtime.loop.stats.skipped - skipped0),
         "retrains": float(retrains),
+        "scheduling": scheduling,  # type: ignore[dict-item]
     }
 
 
 def bench_lateness(browser: Any, sessions: Path, seconds: float) -> None:
-    print(f"\n## Loop lateness at 50 Hz, recording, {seconds:.0f} s each (ms)\n")
-    print("| setup | p50 | p99 | max | ticks | skipped | server CPU % of a core |")
+    print(f"\n## Loop lateness at 50 Hz, recording, {seconds:.0f} s each (ms, from the recorded session)\n")
+    print("| setup | p50 | p99 | max | ticks | skipped | core CPU % of a core |")
     print("|---|---|---|---|---|---|---|")
     policy = lstm_checkpoint(sessions)
     demo = sessions / "demo.mcap"
+    cores = len(os.sched_getaffinity(0))
     rows = [
-        ("peer: loop + recorder, no UI, no browser", _lateness(seconds, sessions, None)),
-        ("viser UI + browser driving + recording", _lateness(seconds, sessions, browser)),
+        ("peer: the core recording alone, no UI, no browser", _lateness(seconds, sessions, None)),
+        ("UI + browser driving + recording", _lateness(seconds, sessions, browser)),
         ("… + LSTM-RA policy in shadow mode", _lateness(seconds, sessions, browser, policy)),
         (
             "… + LSTM retrains back to back (child process, 1 thread, SCHED_IDLE)",
             _lateness(seconds, sessions, browser, policy, retrain_on=demo),
         ),
+        (
+            f"… shadow + {cores} plain CPU hogs at normal priority (one a core)",
+            _lateness(seconds, sessions, browser, policy, hog=cores),
+        ),
     ]
-    every = os.sched_getaffinity(0)
-    if len(every) > 1:
-        held = {max(every)}
-        hold_browser_to(held)
-        rows += [
-            (f"browser held to CPU {max(every)}: UI + shadow", _lateness(seconds, sessions, browser, policy)),
-            (
-                f"browser held to CPU {max(every)}: … + retrains back to back",
-                _lateness(seconds, sessions, browser, policy, retrain_on=demo),
-            ),
-        ]
-        hold_browser_to(every)
     for name, r in rows:
         print(
             f"| {name} | {r['p50']:.3f} | {r['p99']:.3f} | {r['max']:.2f} | {r['ticks']:.0f} | "
-            f"{r['skipped']:.0f} | {r['cpu']:.1f} |"
+            f"{r['skipped']:.0f} ({r['skipped_pct']:.2f} %) | {r['cpu']:.1f} |"
         )
-    print(f"\n{rows[3][1]['retrains']:.0f} retrains started during the first retrain row's window.")
-    r = rows[2][1]
-    print(
-        f"\nLSTM-RA policy step on the loop thread, UI + browser + recording: "
-        f"p50 {r['step_p50_us']:.0f} µs, p99 {r['step_p99_us']:.0f} µs (target p99 ≤ 500 µs)"
-    )
+    print(f"\nThe core's loop thread got: {rows[0][1]['scheduling']}.")
+    print(f"{rows[3][1]['retrains']:.0f} retrains started during the retrain row's window.")
+    for index in (2, 3, 4):
+        name, r = rows[index]
+        print(
+            f"LSTM-RA policy step on the core's loop thread, {name.removeprefix('… ')}: "
+            f"p50 {r['step_p50_us']:.0f} µs, p99 {r['step_p99_us']:.0f} µs (target p99 ≤ 300 µs)"
+        )
 
 
 def bench_memory(browser: Any, sessions: Path, minutes: float) -> None:
-    print(f"\n## Memory over a {minutes:.0f}-minute real-time session (MB, this process)\n")
-    runtime = LiveRuntime(LiveConfig(sessions=sessions, scenario="random", duration_s=minutes * 60 + 600))
-    ui = LiveUI(runtime, UiConfig(port=0))
-    ui.start()
-    runtime.start()
-    samples: list[tuple[float, float]] = []
-    try:
-        runtime.recording.start("bench-memory")
+    print(f"\n## Memory over a {minutes:.0f}-minute real-time session (MB, both processes)\n")
+    samples: list[tuple[float, float, float]] = []
+    with chair(sessions / "memory", duration_s=minutes * 60 + 600) as (client, ui):
+        assert ui is not None
+        client.recording.start("bench-memory")
         page = browser.new_page(viewport={"width": 1280, "height": 900})
         page.goto(ui.url)
         frame = page.frame_locator("iframe[title=teleop]")
@@ -336,8 +356,9 @@ def bench_memory(browser: Any, sessions: Path, minutes: float) -> None:
         while time.monotonic() - start < minutes * 60:
             now = time.monotonic()
             if now >= next_sample:
-                samples.append(((now - start) / 60, rss_mb()))
-                print(f"  {samples[-1][0]:5.1f} min  {samples[-1][1]:7.1f} MB", file=sys.stderr, flush=True)
+                samples.append(((now - start) / 60, rss_mb(), rss_mb(client.pid)))
+                t, mine, core = samples[-1]
+                print(f"  {t:5.1f} min  UI {mine:7.1f} MB  core {core:7.1f} MB", file=sys.stderr, flush=True)
                 next_sample += 30.0
             if driving:
                 page.keyboard.up("w")
@@ -347,17 +368,15 @@ def bench_memory(browser: Any, sessions: Path, minutes: float) -> None:
             page.wait_for_timeout(3000)  # keeps Playwright's event loop serviced
         page.keyboard.up("w")
         page.close()
-        session = runtime.recording.stop()
-    finally:
-        ui.close()
-        runtime.close()
-    first = next((mb for t, mb in samples if t >= 1.0), samples[0][1])
-    print("| minute | RSS MB |\n|---|---|")
-    for t, mb in samples[:: max(1, len(samples) // 12)]:
-        print(f"| {t:.1f} | {mb:.1f} |")
+        session = client.recording.stop()
+    print("| minute | UI process MB | core process MB | both MB |\n|---|---|---|---|")
+    for t, mine, core in samples[:: max(1, len(samples) // 12)]:
+        print(f"| {t:.1f} | {mine:.1f} | {core:.1f} | {mine + core:.1f} |")
+    first = next(((mine + core) for t, mine, core in samples if t >= 1.0), samples[0][1] + samples[0][2])
+    last = samples[-1][1] + samples[-1][2]
     print(
-        f"\ngrowth after minute 1: {samples[-1][1] - first:+.1f} MB (target ≤ 50); "
-        f"peak {max(mb for _, mb in samples):.1f} MB; session {session.ticks if session else 0} ticks"
+        f"\ngrowth after minute 1, both processes: {last - first:+.1f} MB (target ≤ 50); "
+        f"session {session.ticks if session else 0} ticks"
     )
 
 
@@ -365,7 +384,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--presses", type=int, default=200)
     parser.add_argument("--lateness-seconds", type=float, default=60.0)
-    parser.add_argument("--memory-minutes", type=float, default=30.0)
+    parser.add_argument("--memory-minutes", type=float, default=60.0)
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp, chromium() as browser:
         sessions = Path(tmp)

@@ -1,4 +1,5 @@
-"""A real live chair for tests: the simulator, the real-time loop, the viser UI and its gateway."""
+"""A real live chair for tests: the core in its own process (the simulator, the real-time loop), and in
+this process the viser UI and its gateway, attached to the core as ``followme demo`` attaches."""
 
 from __future__ import annotations
 
@@ -7,7 +8,9 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from app.core.runtime import LiveConfig, LiveRuntime
+from app.core.process import core_address, spawn_core
+from app.core.runtime import LiveConfig
+from app.ui.core_client import CoreClient
 from app.ui.server import LiveUI, UiConfig
 
 
@@ -19,21 +22,29 @@ def live_chair(
     token: str | None = None,
     operator: str = "browser",
     scenario: str = "line",
+    policy: Path | None = None,
 ) -> Iterator[LiveUI]:
-    """Start a simulated chair with its UI on a free port of ``host``; stop everything after."""
+    """Start a simulated chair's core and its UI on a free port of ``host``; stop everything after."""
     config = LiveConfig(
-        sessions=sessions, policies=sessions / "policies", scenario=scenario, operator=operator
+        sessions=sessions, policies=sessions / "policies", scenario=scenario, operator=operator, policy=policy
     )
-    runtime = LiveRuntime(config)
-    ui = LiveUI(runtime, UiConfig(host=host, port=0, token=token))
-    ui.start()
-    runtime.start()
+    process = spawn_core(config)
     try:
-        yield ui
+        client = CoreClient(core_address(sessions), process=process)
+        client.wait_for_status()
+        ui = LiveUI(client, UiConfig(host=host, port=0, token=token))
+        ui.start()
+        try:
+            yield ui
+        finally:
+            ui.close()
+            if not client.lost:
+                client.shutdown()
+            client.close()
     finally:
-        runtime.recording.stop()
-        ui.close()
-        runtime.close()
+        if process.poll() is None:
+            process.kill()
+            process.wait()
 
 
 def wait_until(predicate: Callable[[], bool], timeout_s: float = 5.0, period_s: float = 0.005) -> bool:

@@ -32,7 +32,7 @@ def browser() -> Iterator[Any]:
 
 
 def _applied_v(ui: LiveUI) -> float:
-    tick = ui.runtime.loop.last_tick
+    tick = ui.runtime.last_tick
     return tick.applied.v if tick is not None else 0.0
 
 
@@ -66,7 +66,7 @@ def test_holding_a_key_drives_records_and_releasing_stops(browser: Any, tmp_path
         frame.locator("#readout").click()  # focus the teleop panel: keys go to it
         page.keyboard.down("w")
         assert wait_until(lambda: _applied_v(ui) > 0.5, 3.0)
-        tick = ui.runtime.loop.last_tick
+        tick = ui.runtime.last_tick
         assert tick is not None and tick.human is not None and tick.human.v == pytest.approx(0.8)
         frame.locator("#applied").filter(has_text="0.").wait_for()
         page.keyboard.up("w")
@@ -107,14 +107,14 @@ def test_estop_in_the_ui_latches_until_reset(browser: Any, tmp_path: Path) -> No
         page.keyboard.down("w")
         assert wait_until(lambda: _applied_v(ui) > 0.3, 3.0)
         page.get_by_role("button", name="E-STOP").click()
-        assert wait_until(lambda: ui.runtime.loop.safety.estopped, 2.0)
+        assert wait_until(lambda: ui.runtime.estopped, 2.0)
         assert wait_until(lambda: _applied_v(ui) == 0.0, 0.5)
         frame.locator("#status").filter(has_text="E-STOP").wait_for(timeout=5_000)
         time.sleep(0.3)
         assert _applied_v(ui) == 0.0  # the key is still held: the latch holds
         page.keyboard.up("w")
         page.get_by_role("button", name="Reset e-stop").click()
-        assert wait_until(lambda: not ui.runtime.loop.safety.estopped, 2.0)
+        assert wait_until(lambda: not ui.runtime.estopped, 2.0)
         page.close()
 
 
@@ -122,7 +122,7 @@ def test_teleop_page_estop_button(browser: Any, tmp_path: Path) -> None:
     with live_chair(tmp_path) as ui:
         page = _open_teleop(browser, ui, "watcher")
         page.locator("#estop").click()
-        assert wait_until(lambda: ui.runtime.loop.safety.estopped, 2.0)
+        assert wait_until(lambda: ui.runtime.estopped, 2.0)
         page.close()
 
 
@@ -137,7 +137,7 @@ def test_a_second_client_must_take_control(browser: Any, tmp_path: Path) -> None
         second.locator("#readout").click()
         second.keyboard.down("s")  # refused: first holds the lock
         time.sleep(0.3)
-        tick = ui.runtime.loop.last_tick
+        tick = ui.runtime.last_tick
         assert tick is not None and tick.human is not None and tick.human.v > 0
         assert second.evaluate("window.followmeTeleop.refused") > 0
         second.keyboard.up("s")
@@ -148,9 +148,9 @@ def test_a_second_client_must_take_control(browser: Any, tmp_path: Path) -> None
         second.keyboard.down("s")
         assert wait_until(
             lambda: (
-                ui.runtime.loop.last_tick is not None
-                and ui.runtime.loop.last_tick.human is not None
-                and ui.runtime.loop.last_tick.human.v < 0
+                ui.runtime.last_tick is not None
+                and ui.runtime.last_tick.human is not None
+                and ui.runtime.last_tick.human.v < 0
             ),
             3.0,
         )
@@ -200,7 +200,7 @@ def test_touch_joystick_on_a_phone_drives_and_lifting_stops(browser: Any, tmp_pa
         page.mouse.down()
         page.mouse.move(cx - 20, cy - 70, steps=5)  # up and a little left: forward, turning left
         assert wait_until(lambda: _applied_v(ui) > 0.3, 3.0)
-        tick = ui.runtime.loop.last_tick
+        tick = ui.runtime.last_tick
         assert tick is not None and tick.human is not None and tick.human.omega > 0
         page.mouse.up()
         lifted = time.monotonic()
@@ -238,15 +238,15 @@ def test_gamepad_drives_only_while_the_deadman_is_held(browser: Any, tmp_path: P
 
 def _retrain(page: Any, ui: LiveUI, weighting: str) -> dict[str, Any]:
     """Pick the weighting, click Retrain, see the progress, wait for the candidate; its registry entry."""
-    before = len(ui.runtime.registry.entries())
+    before = len(ui.retraining.registry.entries())
     choose(page, "Weighting", weighting)
     page.get_by_role("button", name="Retrain").click()
     page.get_by_text("epoch").first.wait_for(timeout=60_000)  # progress from the child process
     page.get_by_text("Loaded as the shadow candidate").wait_for(timeout=180_000)
-    assert wait_until(lambda: len(ui.runtime.registry.entries()) == before + 1, 5.0)
-    assert wait_until(lambda: ui.runtime.loop.mode is Mode.SHADOW, 5.0)
+    assert wait_until(lambda: len(ui.retraining.registry.entries()) == before + 1, 5.0)
+    assert wait_until(lambda: ui.runtime.mode is Mode.SHADOW, 5.0)
     assert ui.runtime.candidate and ui.runtime.has_policy
-    return ui.runtime.registry.entries()[-1]
+    return ui.retraining.registry.entries()[-1]
 
 
 def test_end_to_end_demo_retrain_shadow_autonomous_takeover_weighted_retrain(
@@ -280,21 +280,24 @@ def test_end_to_end_demo_retrain_shadow_autonomous_takeover_weighted_retrain(
         page.get_by_role("button", name="Start recording").click()
         assert wait_until(lambda: runtime.recording.recording, 5.0)
         choose(page, "Mode", "autonomous")
-        assert wait_until(lambda: runtime.loop.mode is Mode.AUTONOMOUS, 5.0)
+        assert wait_until(lambda: runtime.mode is Mode.AUTONOMOUS, 5.0), (
+            ui.controls.message.content,
+            runtime.status,
+        )
         time.sleep(2.0)
         frame.locator("#readout").click()
         page.keyboard.down("a")  # turn: beyond the dead zone, the operator takes over on that tick
-        assert wait_until(lambda: runtime.loop.arbiter.takeover, 2.0)
+        assert wait_until(lambda: runtime.takeover, 2.0)
         time.sleep(1.0)
         page.keyboard.up("a")
         assert wait_until(lambda: _driver_name(ui) is not None and runtime.hub.last_seq() is None, 2.0)
         page.get_by_role("button", name="Resume policy").click()
-        assert wait_until(lambda: not runtime.loop.arbiter.takeover, 10.0)
+        assert wait_until(lambda: not runtime.takeover, 10.0)
         time.sleep(6.0)
         page.get_by_role("button", name="Stop recording").click()
         assert wait_until(lambda: not runtime.recording.recording, 5.0)
         choose(page, "Mode", "manual")  # the operator drives again while the next policy trains
-        assert wait_until(lambda: runtime.loop.mode is Mode.MANUAL, 5.0)
+        assert wait_until(lambda: runtime.mode is Mode.MANUAL, 5.0)
         driven = runtime.recording.sessions[-1].path
         arrays = read_session(driven)
         assert arrays.intervention.sum() >= 40  # at least the second of the keyboard takeover
@@ -322,11 +325,11 @@ def test_the_practice_checkbox_switches_practice_recoveries(browser: Any, tmp_pa
         page, frame = _open_ui(browser, ui)
         page.get_by_text("The chair drifts a little while you drive").wait_for(timeout=5_000)
         box = page.get_by_role("checkbox", name="Practice recoveries")
-        assert not box.is_checked() and not ui.runtime.loop.practice.enabled  # off by default
+        assert not box.is_checked() and not ui.runtime.practice_enabled  # off by default
         box.check()
-        assert wait_until(lambda: ui.runtime.loop.practice.enabled, 5.0)
+        assert wait_until(lambda: ui.runtime.practice_enabled, 5.0)
         page.get_by_text("Practice recoveries on").wait_for(timeout=5_000)  # the status panel
         frame.locator("#mode").filter(has_text="manual · practice").wait_for(timeout=5_000)
         box.uncheck()
-        assert wait_until(lambda: not ui.runtime.loop.practice.enabled, 5.0)
+        assert wait_until(lambda: not ui.runtime.practice_enabled, 5.0)
         page.close()

@@ -16,7 +16,6 @@ from app.devices.config import HardwareConfigError, config_text, load_hardware_c
 from app.devices.emulate import ChairEmulator
 from app.devices.formats import radio_format
 from app.sim.world import SimConfig
-from app.ui.status import hardware_rows
 from recorder.model import Mode
 from recorder.reader import read_session
 from tests.live_helpers import wait_until
@@ -60,7 +59,7 @@ def test_the_baseline_follows_the_leader_through_serial_radios_and_base(
         time.sleep(6.0)
         runtime.recording.stop()
         health = runtime.hardware.base.health()
-        rows = hardware_rows(runtime)  # what the live UI's status panel shows
+        rows = runtime.hardware.health_rows() if runtime.hardware else []  # the status panel's rows
         assert rows[0].startswith("**Port 1** nlink") and " 0 bad" in rows[0]
         assert rows[2].startswith("**Base** 1,followme-emulator: v +") and "ack" in rows[2]
     finally:

@@ -70,12 +70,12 @@ def test_teleop_drives_the_loop_and_the_session_records_it(tmp_path: Path) -> No
         with connect(ws_url(ui)) as ws:
             _welcome(ws)
             seq = _drive(ws, 0, 1.0, 0.6, 0.2)
-            tick = runtime.loop.last_tick
+            tick = runtime.last_tick
             assert tick is not None and tick.human is not None
             assert tick.applied.v > 0.3 and tick.human.v == pytest.approx(0.6)
             ws.send(json.dumps({"type": "cmd", "seq": seq + 1, "v": 0, "omega": 0, "deadman": False}))
             assert wait_until(
-                lambda: runtime.loop.last_tick is not None and runtime.loop.last_tick.applied.v == 0.0, 0.25
+                lambda: runtime.last_tick is not None and runtime.last_tick.applied.v == 0.0, 0.25
             )
             time.sleep(0.15)
         session = runtime.recording.stop()
@@ -91,7 +91,7 @@ def test_teleop_drives_the_loop_and_the_session_records_it(tmp_path: Path) -> No
 
 def test_closing_the_socket_stops_the_chair_within_250_ms(tmp_path: Path) -> None:
     with live_chair(tmp_path) as ui:
-        loop = ui.runtime.loop
+        loop = ui.runtime
         ws = connect(ws_url(ui))
         _welcome(ws)
         _drive(ws, 0, 1.0, 0.8)
@@ -104,7 +104,7 @@ def test_closing_the_socket_stops_the_chair_within_250_ms(tmp_path: Path) -> Non
 
 def test_silence_without_close_trips_the_watchdog_within_250_ms(tmp_path: Path) -> None:
     with live_chair(tmp_path) as ui:
-        loop = ui.runtime.loop
+        loop = ui.runtime
         with connect(ws_url(ui)) as ws:
             _welcome(ws)
             _drive(ws, 0, 0.8, 0.8)
@@ -137,13 +137,13 @@ def test_second_client_cannot_drive_until_it_takes_control(tmp_path: Path) -> No
             lambda: ui.runtime.hub.driver is not None and ui.runtime.hub.driver.name == "second"
         )
         _drive(b, 1, 0.3, 0.4)
-        tick = ui.runtime.loop.last_tick
+        tick = ui.runtime.last_tick
         assert tick is not None and tick.human is not None and tick.human.v == pytest.approx(0.4)
 
 
 def test_any_client_can_estop_and_it_latches(tmp_path: Path) -> None:
     with live_chair(tmp_path) as ui:
-        loop = ui.runtime.loop
+        loop = ui.runtime
         with connect(ws_url(ui) + "?name=driver") as a, connect(ws_url(ui) + "?name=watcher") as b:
             _welcome(a)
             _welcome(b)
@@ -154,7 +154,7 @@ def test_any_client_can_estop_and_it_latches(tmp_path: Path) -> None:
             )
             _drive(a, seq, 0.3, 0.6)
             tick = loop.last_tick
-            assert tick is not None and tick.applied.v == 0.0 and loop.safety.estopped
+            assert tick is not None and tick.applied.v == 0.0 and loop.estopped
 
 
 def test_state_messages_report_what_the_chair_applied(tmp_path: Path) -> None:
@@ -188,7 +188,7 @@ def test_bad_messages_get_an_error_not_a_crash(tmp_path: Path) -> None:
                 if msg["type"] != "state":
                     break
             assert msg["type"] == "error" and msg["message"]
-        assert ui.runtime.running
+        assert not ui.runtime.lost
 
 
 def _get(url: str, headers: dict[str, str] | None = None) -> tuple[int, dict[str, str], bytes]:
@@ -257,7 +257,7 @@ def test_mode_requests_need_a_policy(tmp_path: Path) -> None:
         with pytest.raises(ValueError, match="needs a policy"):
             ui.runtime.request_mode(Mode.AUTONOMOUS)
         ui.runtime.request_mode(Mode.BASELINE)
-        assert wait_until(lambda: ui.runtime.loop.mode is Mode.BASELINE)
+        assert wait_until(lambda: ui.runtime.mode is Mode.BASELINE)
 
 
 def test_a_malformed_cookie_is_no_token_not_a_crash(tmp_path: Path) -> None:

@@ -21,6 +21,7 @@ from app.core.disturbance import DisturbanceConfig, OrnsteinUhlenbeck
 from app.core.practice import PracticeRecoveries
 from app.core.runtime import LiveConfig, LiveRuntime
 from app.core.safety import SafetyConfig, SafetyLayer
+from app.core.server import core_status
 from app.sim.disturbance import DisturbedBase
 from app.ui.status import practice_rows
 from recorder.model import STOP, TICK_PERIOD_S, Command, EventKind, Mode, TickFlag
@@ -223,7 +224,7 @@ def test_a_practice_session_records_the_operators_command_its_events_and_a_diffe
     assert distance[250:].max() < 4.0
 
 
-def test_followme_demo_and_run_take_practice(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_followme_demo_and_run_take_practice(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
     from app.cli import followme as cli
     from app.cli import live as cli_live
 
@@ -232,12 +233,12 @@ def test_followme_demo_and_run_take_practice(monkeypatch: pytest.MonkeyPatch) ->
     class StopError(Exception):
         pass
 
-    class Refuse:
-        def __init__(self, config: LiveConfig) -> None:
-            seen.append(config)
-            raise StopError
+    def refuse(config: LiveConfig, record: str | None = None) -> None:
+        seen.append(config)
+        raise StopError
 
-    monkeypatch.setattr("app.core.runtime.LiveRuntime", Refuse)
+    monkeypatch.setattr("app.core.process.spawn_core", refuse)
+    monkeypatch.chdir(tmp_path)
     for argv in (["demo", "--practice"], ["run", "--practice", "--base", "none"], ["demo"]):
         args: argparse.Namespace = cli._build_parser().parse_args(argv)
         with pytest.raises(StopError):
@@ -252,26 +253,26 @@ def _status_has_practice(text: str) -> bool:
 @pytest.mark.slow
 def test_the_checkbox_switches_it_on_the_live_runtime(tmp_path: Path) -> None:
     with live_chair(tmp_path) as ui:
-        runtime, loop = ui.runtime, ui.runtime.loop
+        runtime = ui.runtime
         box = ui.recording.practice
-        assert box.value is False and not loop.practice.enabled and not ui.teleop_state()["practice"]
+        assert box.value is False and not runtime.practice_enabled and not ui.teleop_state()["practice"]
         box.value = True  # type: ignore[misc]  # what a click does: the callback asks the runtime
-        assert wait_until(lambda: loop.practice.enabled)
+        assert wait_until(lambda: runtime.practice_enabled)
         assert wait_until(lambda: _status_has_practice(ui.status.text.content))
         assert ui.teleop_state()["practice"] is True
         path = runtime.recording.start("practice-ui")
-        assert json.loads(runtime.session_metadata()["practice"])["speed_std_mps"] == 0.15
         with connect(ws_url(ui)) as ws:
             _welcome(ws)
             seq = _drive(ws, 0, 1.5, 0.6, 0.0)
             box.value = False  # type: ignore[misc]
-            assert wait_until(lambda: not loop.practice.enabled)
+            assert wait_until(lambda: not runtime.practice_enabled)
             ws.send(json.dumps({"type": "cmd", "seq": seq + 1, "v": 0, "omega": 0, "deadman": False}))
             time.sleep(0.1)
         assert wait_until(lambda: not _status_has_practice(ui.status.text.content))
         session = runtime.recording.stop()
     assert session is not None and session.path == path
     arrays = read_session(path)
+    assert json.loads(arrays.metadata["practice"])["speed_std_mps"] == 0.15
     driving = arrays.human_valid & np.isclose(arrays.human[:, 0], 0.6)
     assert driving.sum() > 40
     assert (np.abs(arrays.applied[driving, 1]) > 1e-3).mean() > 0.5, "the chair was told to drift"
@@ -283,11 +284,11 @@ def test_the_status_row_says_on_and_why_it_rests(tmp_path: Path) -> None:
     runtime = LiveRuntime(
         LiveConfig(sessions=tmp_path, scenario="line", practice=True), clock=SimulatedClock()
     )
-    assert practice_rows(runtime) == []  # asked for; on from the first tick
+    assert practice_rows(core_status(runtime)) == []  # asked for; on from the first tick
     runtime.loop.run(max_ticks=3)
-    assert practice_rows(runtime)[0].startswith(
+    assert practice_rows(core_status(runtime))[0].startswith(
         "**Practice recoveries** on (±0.15 m/s, ±0.15 rad/s): drift now"
     )
     runtime.estop("test")
-    assert practice_rows(runtime)[0].endswith("paused (e-stop)")
+    assert practice_rows(core_status(runtime))[0].endswith("paused (e-stop)")
     runtime.close()

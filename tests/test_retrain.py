@@ -9,7 +9,7 @@ from typing import Any
 
 import pytest
 
-from app.retrain import PolicyRegistry, RetrainJob, RetrainRequest, todays_sessions
+from app.retrain import PolicyRegistry, RetrainJob, RetrainManager, RetrainRequest, todays_sessions
 from app.simulate import SimulateConfig, run_simulation
 from trainer.policy import PolicyController
 
@@ -95,11 +95,12 @@ def test_a_retrained_policy_is_a_shadow_candidate_until_promoted(demo: Path, tmp
         LiveConfig(sessions=tmp_path / "sessions", policies=tmp_path / "policies", scenario="line"),
         clock=SimulatedClock(),
     )
-    runtime.start_retrain(RetrainRequest(sessions=(str(demo),), model="mlp", epochs=3))
+    manager = RetrainManager(runtime, tmp_path / "policies")
+    manager.start(RetrainRequest(sessions=(str(demo),), model="mlp", epochs=3))
     with pytest.raises(RuntimeError, match="already running"):
-        runtime.start_retrain(RetrainRequest(sessions=(str(demo),), model="mlp"))
+        manager.start(RetrainRequest(sessions=(str(demo),), model="mlp"))
     deadline = time.monotonic() + 120
-    while (status := runtime.poll_retrain()) is not None and status.state == "running":
+    while (status := manager.poll()) is not None and status.state == "running":
         assert time.monotonic() < deadline
         runtime.loop.step()  # the loop keeps ticking while the child trains
         time.sleep(0.01)
@@ -114,9 +115,9 @@ def test_a_retrained_policy_is_a_shadow_candidate_until_promoted(demo: Path, tmp
     runtime.request_mode(Mode.AUTONOMOUS)
     runtime.loop.step()
     assert _mode(runtime) is Mode.AUTONOMOUS
-    assert [e["path"] for e in runtime.registry.entries()] == [status.checkpoint]
+    assert [e["path"] for e in manager.registry.entries()] == [status.checkpoint]
     with pytest.raises(ValueError, match="at least one session"):
-        runtime.start_retrain(RetrainRequest(sessions=()))
+        manager.start(RetrainRequest(sessions=()))
 
 
 def test_a_retrain_leaves_out_what_review_labels_exclude_and_says_so(demo: Path, tmp_path: Path) -> None:

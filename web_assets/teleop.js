@@ -166,6 +166,8 @@
     const s = state.last;
     if (!state.connected) {
       ui.status.textContent = "disconnected: the chair stops"; ui.status.className = "bad";
+    } else if (s && s.core) {
+      ui.status.textContent = `the chair's core is gone: ${s.core}`; ui.status.className = "bad";
     } else if (s && s.estop) {
       ui.status.textContent = "E-STOP latched"; ui.status.className = "bad";
     } else if (state.youDrive) {

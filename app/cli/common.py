@@ -118,11 +118,17 @@ def serve_until_stopped(duration_s: float | None) -> None:
     import contextlib
     import signal
     import threading
+    import time
 
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    end = math.inf if duration_s is None else time.monotonic() + duration_s
     with contextlib.suppress(KeyboardInterrupt):
-        stop.wait(duration_s)
+        # Short waits, not one long one: Python runs signal handlers only on the main thread, and a
+        # signal the kernel delivered to another thread (it may, e.g. right after SIGCONT) would
+        # otherwise wait until the main thread's lock wait ended by itself.
+        while not stop.is_set() and time.monotonic() < end:
+            stop.wait(min(0.2, max(0.0, end - time.monotonic())))
 
 
 def add_json(parser: argparse.ArgumentParser) -> None:

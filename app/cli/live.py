@@ -8,9 +8,12 @@ from pathlib import Path
 from typing import Any
 
 from app.cli.common import (
+    EXIT_FAILURE,
     EXIT_OK,
     BadInputError,
+    add_json,
     add_serve_arguments,
+    emit,
     non_negative_int,
     positive_float,
     serve_until_stopped,
@@ -49,6 +52,22 @@ def _common(p: argparse.ArgumentParser) -> None:
         help='start with "Practice recoveries" on: in manual and shadow the chair drifts a little while '
         "you drive (inside the safety limits), so the demonstrations show how to recover",
     )
+    p.add_argument(
+        "--record",
+        nargs="?",
+        const="",
+        default=None,
+        metavar="NAME",
+        help="start recording at launch (named NAME, else session-<time>)",
+    )
+    p.add_argument(
+        "--duration",
+        type=positive_float,
+        default=None,
+        metavar="SECONDS",
+        help="stop after this long (default: until Ctrl-C); the session is closed properly",
+    )
+    add_json(p)
 
 
 def add_parsers(sub: Any) -> None:
@@ -78,13 +97,6 @@ def add_parsers(sub: Any) -> None:
     )
     run.add_argument("--uwb", default=None, help="sim or serial (default: serial with --config, else sim)")
     run.add_argument("--base", default=None, help="sim, serial or none (default: from --config, else sim)")
-    run.add_argument(
-        "--duration",
-        type=positive_float,
-        default=None,
-        metavar="SECONDS",
-        help="stop after this long (default: until Ctrl-C)",
-    )
 
 
 def _ports(args: argparse.Namespace, hardware: Path | None) -> tuple[str, str]:
@@ -105,7 +117,14 @@ def _ports(args: argparse.Namespace, hardware: Path | None) -> tuple[str, str]:
 
 
 def cmd_live(args: argparse.Namespace) -> int:
-    from app.core.runtime import LiveConfig, LiveRuntime
+    """Start the chair's core process (or attach to the one running for ``--sessions``), serve the UI.
+
+    On exit (``--duration``, Ctrl-C, SIGTERM) the core is told to stop: recording ends with the
+    session closed and indexed, and the run's figures are printed (``--json``: one object).
+    """
+    from app.core.process import CoreStartError, core_address, core_running, spawn_core
+    from app.core.runtime import LiveConfig
+    from app.ui.core_client import CoreClient
     from app.ui.server import LiveUI, UiConfig
 
     hardware = getattr(args, "config", None)
@@ -125,30 +144,52 @@ def cmd_live(args: argparse.Namespace) -> int:
         )
     except ValueError as exc:
         raise BadInputError(str(exc)) from None
-    try:
-        runtime = LiveRuntime(config)
-    except ValueError as exc:  # a bad scenario, a bad hardware file
-        raise BadInputError(str(exc)) from None
-    ui = LiveUI(runtime, UiConfig(host=args.host, port=args.port, token=args.token))
+    say = sys.stderr if args.json else sys.stdout
+    address = core_address(config.sessions)
+    process = None
+    if core_running(address):
+        print(f"attaching to the chair's core already running for {config.sessions}", file=sys.stderr)
+    else:
+        try:
+            process = spawn_core(config, record=args.record)
+        except CoreStartError as exc:
+            if exc.bad_input:
+                raise BadInputError(str(exc).removeprefix("followme core: ")) from None
+            raise
+    client = CoreClient(address, process=process)
+    client.wait_for_status()
+    if process is None and args.record is not None:
+        client.recording.start(args.record)
+    ui = LiveUI(client, UiConfig(host=args.host, port=args.port, token=args.token))
     try:
         ui.start()
     except OSError as exc:
-        runtime.close()
+        if process is not None:
+            client.shutdown()
+        client.close()
         raise BadInputError(f"cannot serve on {args.host}:{args.port}: {exc.strerror or exc}") from None
-    runtime.start()
-    print(f"followme UI: {ui.url}", flush=True)
-    print(f"teleop page (phone): {ui.gateway.url('/teleop.html')}", flush=True)
+    print(f"followme UI: {ui.url}", file=say, flush=True)
+    print(f"teleop page (phone): {ui.gateway.url('/teleop.html')}", file=say, flush=True)
     if ui.token:
         print("anyone with this address can drive: share it only with the operators", file=sys.stderr)
     try:
-        serve_until_stopped(getattr(args, "duration", None))
+        serve_until_stopped(args.duration)
     finally:
-        session = runtime.recording.stop()
-        if session is not None:
-            print(f"saved {session.path}", file=sys.stderr)
         ui.close()
-        runtime.close()
-    return EXIT_OK
+        summary: dict[str, Any] = {"error": client.lost} if client.lost else client.shutdown()
+        client.close()
+    summary = {"url": ui.url, "core_pid": client.pid, **summary}
+    for session in summary.get("sessions", []):
+        print(f"saved {session['path']}", file=sys.stderr)
+    lateness: dict[str, float] = summary.get("lateness_ms", {})
+    p50, p99, worst = (lateness.get(k, 0.0) for k in ("p50", "p99", "max"))
+    text = (
+        f"{summary.get('ticks', 0)} ticks, {summary.get('skipped', 0)} skipped, "
+        f"late p50 {p50:.2f} / p99 {p99:.2f} / max {worst:.2f} ms "
+        f"({summary.get('scheduling', '?')})" + (f"; {summary['error']}" if summary.get("error") else "")
+    )
+    emit(args, summary, text)
+    return EXIT_FAILURE if summary.get("error") else EXIT_OK
 
 
 __all__ = ["add_parsers", "cmd_live"]

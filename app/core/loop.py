@@ -217,6 +217,21 @@ class ControlLoop:
         if wait:
             done.wait(timeout_s)
 
+    def applied(self, timeout_s: float = 1.0) -> bool:
+        """Wait until the running loop has applied every request posted before this call (one tick).
+
+        A UI that asked for a mode then sees the new mode in the state it reads next. ``False`` if the
+        loop did not tick within ``timeout_s`` (it is not running).
+        """
+        done = threading.Event()
+
+        def mark() -> tuple[Event, ...]:
+            done.set()
+            return ()
+
+        self._requests.put(mark)
+        return done.wait(timeout_s)
+
     def stop(self) -> None:
         self._stop.set()
 

@@ -1,11 +1,12 @@
 """A live chair: the real-time loop on its own thread, with the browser as the operator.
 
-:class:`LiveRuntime` is what ``followme demo`` and ``followme run`` start before the UI: it builds
-the ports from a :class:`LiveConfig` (the simulator's radios and chair, or no base at all), puts the
-browser operator (:class:`~app.core.teleop.TeleopHub`) in the human's seat, runs
-:class:`~app.core.loop.ControlLoop` on a :class:`~app.core.clock.RealTimeClock` in a thread, and offers the
-handful of actions the UI needs (mode, e-stop, policy, recording). The UI imports this module; this
-module never imports the UI's panels.
+:class:`LiveRuntime` is what the core process (:mod:`app.core.process`) of ``followme demo`` and
+``followme run`` runs: it builds the ports from a :class:`LiveConfig` (the simulator's radios and
+chair, or no base at all), puts the browser operator (:class:`~app.core.teleop.RemoteOperator`, fed
+by a UI's :class:`~app.core.teleop.TeleopHub`) in the human's seat, runs
+:class:`~app.core.loop.ControlLoop` on a :class:`~app.core.clock.RealTimeClock` in a thread, and offers
+the handful of actions a UI asks for over the core's socket (mode, e-stop, policy, recording). It
+knows nothing of the UI; retraining, which runs beside the UI, reaches it only as "load this policy".
 
 Python's default GIL switch interval is 5 ms: a loop thread waking from its sleep while another
 thread computes would wait that long for the interpreter, several times the lateness budget of a
@@ -32,6 +33,7 @@ import threading
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 from app.core.clock import Clock, RealTimeClock
 from app.core.controllers.base import Controller
@@ -44,10 +46,9 @@ from app.core.practice import PracticeRecoveries
 from app.core.recording import RecordingControl, free_path, timestamped_stem
 from app.core.replay_buffer import TickRing
 from app.core.safety import SafetyConfig, SafetyLayer
-from app.core.teleop import TeleopHub
+from app.core.teleop import RemoteOperator, TeleopHub
 from app.devices.hardware import Hardware
 from app.evaluation.shadow import ShadowTracker, TimedController
-from app.retrain import PolicyRegistry, RetrainJob, RetrainRequest, RetrainStatus
 from app.sim.demonstrator import Demonstrator, DemonstratorConfig
 from app.sim.geometry import RadioMount
 from app.sim.operator import SimulatedOperator
@@ -151,6 +152,27 @@ class LiveConfig:
             raise ValueError("--operator simulated drives the simulated chair: it needs --base sim")
 
 
+def live_config_to_dict(config: LiveConfig) -> dict[str, Any]:
+    """JSON-ready (paths as text): how the UI hands the core its configuration."""
+    data = asdict(config)
+    for name in ("hardware", "sessions", "policies", "policy"):
+        data[name] = None if data[name] is None else str(data[name])
+    return data
+
+
+def live_config_from_dict(data: dict[str, Any]) -> LiveConfig:
+    """The inverse of :func:`live_config_to_dict` (``ValueError``/``TypeError`` for a bad one)."""
+    data = dict(data)
+    for name in ("hardware", "policy"):
+        data[name] = None if data.get(name) is None else Path(data[name])
+    for name in ("sessions", "policies"):
+        data[name] = Path(data[name])
+    data["safety"] = SafetyConfig(**data["safety"])
+    data["baseline"] = BaselineConfig(**data["baseline"])
+    data["practice_disturbance"] = DisturbanceConfig(**data["practice_disturbance"])
+    return LiveConfig(**data)
+
+
 class LiveRuntime:
     """The loop thread and its ports. ``start()``, then act through the methods; ``close()`` at the end."""
 
@@ -174,9 +196,15 @@ class LiveRuntime:
         self.shadow = ShadowTracker()
         """Shadow figures since the policy was loaded (what the UI shows), with its step latency."""
         self.policy_dir: Path | None = None
+        self.operator = RemoteOperator()
+        """The browsers' seat: what a UI's hub holds (over the core's socket, or ``hub`` below)."""
         self.hub = TeleopHub(
-            v_limit=config.safety.v_max, omega_limit=config.safety.omega_max, on_estop=self.estop
+            v_limit=config.safety.v_max,
+            omega_limit=config.safety.omega_max,
+            on_estop=self.estop,
+            on_change=self.operator.hold,
         )
+        """A hub in this process (tests, embedding); a live chair's browsers use the UI's."""
         self.supervisor: TakeoverSupervisor | None = None
         """The simulated operator's supervision (``operator="simulated"``): its takeover count."""
         if config.operator == "simulated":
@@ -186,14 +214,14 @@ class LiveRuntime:
         policy: Controller | None = None
         if config.policy is not None:
             policy = TimedController(self._load(config.policy), self.shadow)
-        human: HumanSource = self.hub
+        human: HumanSource = self.operator
         if self.supervisor is not None:
             human = SimulatedOperator(
-                self.hub, self.supervisor, lambda: self.loop.mode, lambda: self.loop.arbiter.takeover
+                self.operator, self.supervisor, lambda: self.loop.mode, lambda: self.loop.arbiter.takeover
             )
         elif self.hardware is not None and self.hardware.joystick is not None:
             human = FirstOf(
-                self.hub, self.hardware.joystick
+                self.operator, self.hardware.joystick
             )  # a browser operator first, else the chair's stick
         self.loop = ControlLoop(
             clock=clock or RealTimeClock(),
@@ -221,8 +249,6 @@ class LiveRuntime:
         self.recording = RecordingControl(
             self.loop, config.sessions, self.session_metadata, lambda: self.policy_dir
         )
-        self.registry = PolicyRegistry(config.policies)
-        self.job: RetrainJob | None = None
         self.candidate = False
         """The loaded policy is a fresh retrain not yet promoted: it may predict (shadow), not drive."""
         self.ring = TickRing()
@@ -233,6 +259,8 @@ class LiveRuntime:
         self.error: BaseException | None = None
         self.scheduling = "not started"
         """What the kernel granted the loop thread (``request_realtime``)."""
+        self.other_threads = "as the process started"
+        """What the core process's other threads got (``app.core.process.favour_core_threads``)."""
 
     # -- lifecycle ------------------------------------------------------------------------------------
 
@@ -258,8 +286,6 @@ class LiveRuntime:
 
     def close(self) -> None:
         """Stop recording (the session is kept), stop the loop (the base stops), restore the GIL."""
-        if self.job is not None and self.job.status.state == "running":
-            self.job.cancel()
         self.recording.stop()
         self.loop.stop()
         if self._thread is not None:
@@ -272,6 +298,21 @@ class LiveRuntime:
 
     def add_sink(self, sink: TickSink) -> None:
         self.loop.add_sink(sink)
+
+    @property
+    def mode(self) -> Mode:
+        return self.loop.mode
+
+    @property
+    def estopped(self) -> bool:
+        return self.loop.safety.estopped
+
+    @property
+    def takeover(self) -> bool:
+        return self.loop.arbiter.takeover
+
+    def request_resume(self) -> None:
+        self.loop.request_resume()
 
     def estop(self, reason: str = "operator") -> None:
         self.loop.estop(reason)
@@ -290,35 +331,6 @@ class LiveRuntime:
         if mode is Mode.AUTONOMOUS and self.candidate:
             raise ValueError("the policy is a retrained candidate: promote it before it drives")
         self.loop.request_mode(mode)
-
-    # -- retraining -----------------------------------------------------------------------------------
-
-    def start_retrain(self, request: RetrainRequest) -> RetrainJob:
-        """Train in a child process (``RuntimeError`` while another retrain runs)."""
-        if self.job is not None and self.job.status.state == "running":
-            raise RuntimeError("a retrain is already running")
-        if not request.sessions:
-            raise ValueError("choose at least one session to train on")
-        name = request.name or f"{request.model}-{request.inputs}-{request.weighting}"
-        self.job = RetrainJob(request, self.registry.new_path(name))
-        return self.job
-
-    def poll_retrain(self) -> RetrainStatus | None:
-        """Progress of the current retrain; when it is done, register it and load it as the candidate.
-
-        The candidate predicts in shadow mode (the mode switches to shadow unless the chair is driving
-        autonomously, which a retrain never interrupts); it drives only after :meth:`promote`.
-        """
-        job = self.job
-        if job is None:
-            return None
-        before = job.status.state
-        status = job.poll()
-        if before == "running" and status.state == "done":
-            self.registry.add(job.request, status)
-            if self.loop.mode is not Mode.AUTONOMOUS:
-                self.load_policy(Path(status.checkpoint), candidate=True, mode=Mode.SHADOW)
-        return status
 
     def promote(self) -> None:
         """Let the candidate drive (``autonomous`` becomes available)."""
@@ -382,4 +394,12 @@ class LiveRuntime:
         }
 
 
-__all__ = ["SWITCH_INTERVAL_S", "LiveConfig", "LiveRuntime", "NullBase", "request_realtime"]
+__all__ = [
+    "SWITCH_INTERVAL_S",
+    "LiveConfig",
+    "LiveRuntime",
+    "NullBase",
+    "live_config_from_dict",
+    "live_config_to_dict",
+    "request_realtime",
+]

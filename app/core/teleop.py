@@ -17,6 +17,14 @@ directly:
 
 Times: the hub stamps each command with ``time.monotonic()`` on receipt and converts to the loop
 clock's seconds when the loop asks (``received_s = now_s - age``), so any clock works.
+
+The hub decides; :class:`RemoteOperator` is what the loop reads. A live chair runs its loop in a
+process of its own (:mod:`app.core.process`) while the browsers connect to the UI process, so the
+UI's hub reports every change of what it holds (``on_change``, a :class:`HeldCommand`) and the core's
+``RemoteOperator`` keeps the latest. ``CLOCK_MONOTONIC`` is one clock for every process of the
+machine, so the receipt time keeps its meaning across the boundary: a UI that dies or hangs stops
+sending, the held command ages, and the loop's watchdog stops the chair 250 ms after the last one.
+In one process (tests, embedding) the hub feeds its own ``RemoteOperator`` the same way.
 """
 
 from __future__ import annotations
@@ -53,10 +61,38 @@ class CommandReply:
 
 
 @dataclass(frozen=True, slots=True)
-class _Latest:
-    command: Command
+class HeldCommand:
+    """What the driver holds now: their latest command, when it arrived, and who they are."""
+
+    v: float
+    omega: float
     received_mono: float
+    """``time.monotonic()`` at receipt (the same clock in every process of the machine)."""
     seq: int
+    driver: str
+
+
+class RemoteOperator:
+    """The :class:`~app.core.ports.HumanSource` of the browsers: the held command a hub reported."""
+
+    def __init__(self, monotonic: Callable[[], float] = time.monotonic) -> None:
+        self._monotonic = monotonic
+        self._held: HeldCommand | None = None
+
+    def hold(self, held: HeldCommand | None) -> None:
+        """The hub's latest (``None``: nothing held, the watchdog stops the chair on the next tick)."""
+        self._held = held  # one reference swap: safe from any thread
+
+    @property
+    def held(self) -> HeldCommand | None:
+        return self._held
+
+    def latest(self, now_s: float, observation: Observation) -> HumanInput | None:
+        held = self._held
+        if held is None:
+            return None
+        age = max(0.0, self._monotonic() - held.received_mono)
+        return HumanInput(Command(held.v, held.omega), now_s - age, f"browser:{held.driver}")
 
 
 class TeleopHub:
@@ -68,17 +104,20 @@ class TeleopHub:
         v_limit: float = 1.2,
         omega_limit: float = 1.5,
         on_estop: Callable[[str], None] | None = None,
+        on_change: Callable[[HeldCommand | None], None] | None = None,
         monotonic: Callable[[], float] = time.monotonic,
     ) -> None:
+        """``on_change`` hears every change of the held command (called outside the hub's lock)."""
         self.v_limit = v_limit
         self.omega_limit = omega_limit
         self._on_estop = on_estop
+        self._on_change = on_change
         self._monotonic = monotonic
         self._lock = threading.Lock()
         self._ids = itertools.count(1)
         self._clients: dict[int, TeleopClient] = {}
         self._driver: int | None = None
-        self._latest: _Latest | None = None
+        self._latest: HeldCommand | None = None
         self._last_seq: dict[int, int] = {}
 
     # -- clients and the control lock ---------------------------------------------------------------
@@ -96,6 +135,7 @@ class TeleopHub:
             if self._driver == client_id:
                 self._driver = None
                 self._latest = None
+        self._report()
 
     def take_control(self, client_id: int) -> bool:
         """Make ``client_id`` the driver (confirmed on the page). The previous driver's command ends."""
@@ -105,13 +145,15 @@ class TeleopHub:
             if self._driver != client_id:
                 self._driver = client_id
                 self._latest = None
-            return True
+        self._report()
+        return True
 
     def release_control(self, client_id: int) -> None:
         with self._lock:
             if self._driver == client_id:
                 self._driver = None
                 self._latest = None
+        self._report()
 
     @property
     def driver(self) -> TeleopClient | None:
@@ -127,9 +169,16 @@ class TeleopHub:
 
     def command(self, client_id: int, seq: int, v: float, omega: float, deadman: bool) -> CommandReply:
         """One command message from a page. Takes the lock if nobody drives."""
+        reply = self._command(client_id, seq, v, omega, deadman)
+        if reply.accepted or reply.reason == "bad-value":
+            self._report()
+        return reply
+
+    def _command(self, client_id: int, seq: int, v: float, omega: float, deadman: bool) -> CommandReply:
         now = self._monotonic()
         with self._lock:
-            if client_id not in self._clients:
+            client = self._clients.get(client_id)
+            if client is None:
                 return CommandReply(False, "not-connected")
             if self._driver is None and deadman:
                 self._driver = client_id
@@ -146,8 +195,14 @@ class TeleopHub:
                 return CommandReply(False, "bad-value")
             v = min(max(v, -self.v_limit), self.v_limit)
             omega = min(max(omega, -self.omega_limit), self.omega_limit)
-            self._latest = _Latest(Command(v, omega), now, seq)
+            self._latest = HeldCommand(v, omega, now, seq, client.name)
             return CommandReply(True)
+
+    def _report(self) -> None:
+        if self._on_change is not None:
+            with self._lock:
+                held = self._latest
+            self._on_change(held)
 
     def estop(self, client_id: int) -> None:
         """Any client may stop the chair, driver or not."""
@@ -166,7 +221,7 @@ class TeleopHub:
         if latest is None or driver is None:
             return None
         age = max(0.0, self._monotonic() - latest.received_mono)
-        return HumanInput(latest.command, now_s - age, f"browser:{driver.name}")
+        return HumanInput(Command(latest.v, latest.omega), now_s - age, f"browser:{driver.name}")
 
     def last_seq(self) -> int | None:
         """The sequence number of the command now held (``None``: none held)."""
@@ -174,4 +229,4 @@ class TeleopHub:
             return self._latest.seq if self._latest is not None else None
 
 
-__all__ = ["CommandReply", "TeleopClient", "TeleopHub"]
+__all__ = ["CommandReply", "HeldCommand", "RemoteOperator", "TeleopClient", "TeleopHub"]

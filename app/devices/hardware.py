@@ -31,5 +31,38 @@ class Hardware:
         if self.base is not None:
             self.base.close()
 
+    def health_rows(self) -> list[str]:
+        """The serial devices' health: connection, frames decoded and rejected, the controller's word."""
+        rows = []
+        if self.uwb is not None:
+            for k, radio in enumerate(self.uwb.radios, start=1):
+                stats = radio.stats
+                link = "connected" if radio.connected.is_set() else "**not connected** (retrying)"
+                rows.append(
+                    f"**Port {k}** {radio.config.format.name} on `{radio.config.port}`: {link}; "
+                    f"{stats.good} frames, {stats.bad} bad, {stats.garbage_bytes} bytes skipped"
+                )
+        if self.base is not None:
+            health = self.base.health()
+            if not health["connected"]:
+                rows.append(f"**Base** `{self.base.config.port}`: **not connected** (retrying)")
+            else:
+                status = health["status"] or 0
+                words = [
+                    w for bit, w in ((1, "own timeout"), (2, "e-stop pressed"), (4, "fault")) if status & bit
+                ]
+                v = health["measured_v"]
+                rows.append(
+                    f"**Base** {health['firmware'] or 'connected'}: "
+                    + (
+                        f"v {v:+.2f} m/s measured, ack {health['ack_p50_ms']:.1f} ms"
+                        if v is not None
+                        else "no ack yet"
+                    )
+                    + (f"; **{', '.join(words)}**" if words else "")
+                    + (f"; {health['dropped']} commands not sent" if health["dropped"] else "")
+                )
+        return rows
+
 
 __all__ = ["Hardware"]

@@ -83,6 +83,24 @@ class ShadowMetrics:
     def would_intervene(self) -> int:
         return len(self.events)
 
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> ShadowMetrics:
+        """The inverse of :meth:`as_dict` (``None`` figures back to NaN)."""
+
+        def number(x: float | None) -> float:
+            return math.nan if x is None else float(x)
+
+        return cls(
+            compared=int(data["compared"]),
+            mae_v=number(data["mae_v"]),
+            mae_omega=number(data["mae_omega"]),
+            agreement=number(data["agreement"]),
+            events=tuple(ShadowEvent(**e) for e in data["events"]),
+            step_p50_us=number(data["step_p50_us"]),
+            step_p99_us=number(data["step_p99_us"]),
+            config=ShadowConfig(**data["config"]),
+        )
+
     def as_dict(self) -> dict[str, Any]:
         def clean(x: float) -> float | None:
             return x if math.isfinite(x) else None

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import viser
 
-from app.core.runtime import LiveRuntime
+from app.ui.core_client import CoreClient
 from recorder.model import Mode
 
 ALL_MODES = ("manual", "shadow", "autonomous", "baseline")
@@ -24,7 +24,7 @@ def available_modes(has_policy: bool) -> tuple[str, ...]:
 
 
 class ControlsPanel:
-    def __init__(self, server: viser.ViserServer, runtime: LiveRuntime) -> None:
+    def __init__(self, server: viser.ViserServer, runtime: CoreClient) -> None:
         self.runtime = runtime
         self.server = server
         gui = server.gui
@@ -49,7 +49,7 @@ class ControlsPanel:
         self.estop.on_click(lambda _: self.runtime.estop("e-stop from the UI"))
         self.reset.on_click(lambda _: self.runtime.reset_estop())
         self.mode.on_update(lambda _: self._on_mode())
-        self.resume.on_click(lambda _: self.runtime.loop.request_resume())
+        self.resume.on_click(lambda _: self.runtime.request_resume())
         self.load.on_click(lambda _: self._on_load())
 
     def _on_mode(self) -> None:
@@ -57,7 +57,7 @@ class ControlsPanel:
         try:
             self.runtime.request_mode(Mode.parse(wanted))
             self.message.content = ""
-        except ValueError as exc:
+        except (ValueError, RuntimeError) as exc:  # no policy, a candidate, the core gone
             self.message.content = f"**{exc}**"
             self.mode.value = self._shown_mode  # type: ignore[misc]
             return
@@ -77,17 +77,17 @@ class ControlsPanel:
 
     def update(self) -> None:
         runtime = self.runtime
-        latched = runtime.loop.safety.estopped
+        latched = runtime.estopped
         if self.reset.visible != latched:
             self.reset.visible = latched
         modes = available_modes(runtime.has_policy)  # a policy loaded here, by a retrain or at start
         if tuple(self.mode.options) != modes:
             self.mode.options = modes
-        current = runtime.loop.mode.name.lower()
+        current = runtime.mode.name.lower()
         if current != self._shown_mode and current in self.mode.options:  # changed by the loop (fallback)
             self._shown_mode = current
             self.mode.value = current  # type: ignore[misc]
-        takeover = runtime.loop.arbiter.takeover
+        takeover = runtime.takeover
         if self.resume.visible != takeover:
             self.resume.visible = takeover
 

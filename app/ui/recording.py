@@ -13,7 +13,7 @@ from pathlib import Path
 
 import viser
 
-from app.core.recording import RecordingControl
+from app.ui.core_client import CoreRecording
 
 PRACTICE_LABEL = "Practice recoveries"
 PRACTICE_HINT = "The chair drifts a little while you drive; correct it, and the policy learns how to recover."
@@ -23,7 +23,7 @@ class RecordingPanel:
     def __init__(
         self,
         server: viser.ViserServer,
-        recording: RecordingControl,
+        recording: CoreRecording,
         save_last: Callable[[str], Path],
         set_practice: Callable[[bool], None] | None = None,
         practice_on: bool = False,
@@ -70,7 +70,7 @@ class RecordingPanel:
     def _on_save_last(self) -> None:
         try:
             path = self._save_last(self.name.value)
-        except (OSError, ValueError) as exc:
+        except (OSError, ValueError, RuntimeError) as exc:  # RuntimeError: the core is gone
             self.message.content = f"**Could not save:** {exc}"
             return
         self.message.content = f"Saved the last 60 s to `{path}`"

@@ -16,8 +16,8 @@ from typing import Any
 
 import viser
 
-from app.core.runtime import LiveRuntime
-from app.retrain import RetrainRequest, RetrainStatus, todays_sessions
+from app.retrain import RetrainManager, RetrainRequest, RetrainStatus, todays_sessions
+from app.ui.core_client import CoreClient
 from recorder.labels import LabelsError, labels_path, load_labels
 from recorder.model import Mode
 
@@ -105,7 +105,7 @@ def session_label(path: Path) -> str:
     return text
 
 
-def current_test_mse(runtime: LiveRuntime) -> float | None:
+def current_test_mse(runtime: CoreClient) -> float | None:
     """The loaded policy's test MSE from its checkpoint (``None`` without one)."""
     if runtime.policy_dir is None:
         return None
@@ -118,8 +118,9 @@ def current_test_mse(runtime: LiveRuntime) -> float | None:
 
 
 class RetrainPanel:
-    def __init__(self, server: viser.ViserServer, runtime: LiveRuntime) -> None:
+    def __init__(self, server: viser.ViserServer, runtime: CoreClient, retraining: RetrainManager) -> None:
         self.runtime = runtime
+        self.retraining = retraining
         self.server = server
         gui = server.gui
         with gui.add_folder("Retrain", expand_by_default=False):
@@ -157,7 +158,7 @@ class RetrainPanel:
                 self._boxes[key].label = label
 
     def refresh_policies(self) -> None:
-        names = tuple(e["path"] for e in self.runtime.registry.entries()) or ("–",)
+        names = tuple(e["path"] for e in self.retraining.registry.entries()) or ("–",)
         if tuple(self.policies.options) != names:
             self.policies.options = names
 
@@ -173,7 +174,7 @@ class RetrainPanel:
         )
         self._previous_mse = current_test_mse(self.runtime)
         try:
-            self.runtime.start_retrain(request)
+            self.retraining.start(request)
         except (RuntimeError, ValueError) as exc:
             self.message.content = f"**{exc}**"
             return
@@ -181,11 +182,14 @@ class RetrainPanel:
         self.message.content = f"Training {what} on {len(request.sessions)} sessions…"
 
     def _cancel(self) -> None:
-        if self.runtime.job is not None:
-            self.runtime.job.cancel()
+        self.retraining.cancel()
 
     def _promote(self) -> None:
-        self.runtime.promote()
+        try:
+            self.runtime.promote()
+        except RuntimeError as exc:  # the core is gone
+            self.message.content = f"**{exc}**"
+            return
         self.message.content = "Promoted: the policy may drive (autonomous)."
 
     def _load(self) -> None:
@@ -200,7 +204,7 @@ class RetrainPanel:
         self.message.content = f"Loaded `{Path(choice).name}` in shadow: promote it to let it drive."
 
     def update(self) -> None:
-        status = self.runtime.poll_retrain()
+        status = self.retraining.poll()
         running = status is not None and status.state == "running"
         if self.cancel.visible != running:
             self.cancel.visible = running

@@ -1,12 +1,17 @@
 """``LiveUI``: the viser UI of a live chair, behind the gateway, and the thread that keeps it current.
 
+It runs in the UI process and drives the chair only through a :class:`~app.ui.core_client.CoreClient`
+attached to the real-time core's process (:mod:`app.core.process`): the browsers' teleop hub, the
+panels' buttons and the retrain manager all become messages to the core.
+
 Layout (one module a panel): e-stop and mode (:mod:`app.ui.controls`), the teleop page in a frame
 (``web_assets/teleop.html``), status (:mod:`app.ui.status`), recording (:mod:`app.ui.recording`),
 plots (:mod:`app.ui.plots`); the scene (:mod:`app.ui.scene`) fills the rest of the window.
 
-The loop never waits on any of this: :class:`~app.ui.state.LiveState` takes each tick on the loop
-thread in microseconds, and one UI thread reads it and pushes the scene at ``scene_hz``, the status
-at 5 Hz and the plots at 4 Hz (viser sends only the latest value of each property to the browser).
+The loop never waits on any of this: the client's reader thread takes each tick from the core's ring
+into :class:`~app.ui.state.LiveState`, and one UI thread reads it and pushes the scene at ``scene_hz``,
+the status at 5 Hz and the plots at 4 Hz (viser sends only the latest value of each property to the
+browser).
 """
 
 from __future__ import annotations
@@ -18,8 +23,9 @@ import threading
 from dataclasses import dataclass
 from typing import Any
 
-from app.core.runtime import LiveRuntime
+from app.retrain import RetrainManager
 from app.ui.controls import ControlsPanel
+from app.ui.core_client import CoreClient
 from app.ui.gateway import Gateway
 from app.ui.plots import PlotsPanel
 from app.ui.recording import RecordingPanel
@@ -68,7 +74,7 @@ class UiConfig:
 class LiveUI:
     """Builds the viser server and panels for ``runtime``; ``start()`` serves, ``close()`` stops."""
 
-    def __init__(self, runtime: LiveRuntime, config: UiConfig | None = None) -> None:
+    def __init__(self, runtime: CoreClient, config: UiConfig | None = None) -> None:
         import viser
 
         self.runtime = runtime
@@ -89,9 +95,10 @@ class LiveUI:
             server.gui.add_html(TELEOP_FRAME)
         self.status = StatusPanel(server, runtime, self.state)
         self.shadow = ShadowPanel(server, runtime)
-        self.retrain = RetrainPanel(server, runtime)
+        self.retraining = RetrainManager(runtime, runtime.config.policies)
+        self.retrain = RetrainPanel(server, runtime, self.retraining)
         self.recording = RecordingPanel(
-            server, runtime.recording, runtime.save_last, runtime.set_practice, runtime.practice_requested
+            server, runtime.recording, runtime.save_last, runtime.set_practice, runtime.practice_enabled
         )
         self.plots = PlotsPanel(server, self.state)
         self.scene = ScenePanel(
@@ -117,15 +124,16 @@ class LiveUI:
     def teleop_state(self) -> dict[str, Any]:
         """What every teleop page is told 20 times a second."""
         tick = self.state.tick
-        loop = self.runtime.loop
+        runtime = self.runtime
         return {
             "applied": [tick.applied.v, tick.applied.omega] if tick else [0.0, 0.0],
-            "mode": loop.mode.name.lower(),
-            "estop": loop.safety.estopped,
+            "mode": runtime.status.mode,
+            "estop": runtime.estopped,
             "flags": flag_names(tick.flags) if tick else [],
-            "takeover": loop.arbiter.takeover,
-            "recording": self.runtime.recording.recording,
-            "practice": loop.practice.enabled,
+            "takeover": runtime.takeover,
+            "recording": runtime.recording.recording,
+            "practice": runtime.practice_enabled,
+            "core": runtime.lost or "",
         }
 
     def start(self) -> None:
@@ -134,6 +142,8 @@ class LiveUI:
         self._thread.start()
 
     def close(self) -> None:
+        """Stop serving (the core runs on until told to stop: :meth:`CoreClient.shutdown`)."""
+        self.retraining.cancel()
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
@@ -148,7 +158,8 @@ class LiveUI:
         ticks = 0
         while not self._stop.is_set():
             if not self.state.ticked.wait(0.1):
-                continue  # the loop is not running; nothing new to show
+                self._idle_frame()  # no ticks: the core stopped or is gone, and the page must say so
+                continue
             self.state.ticked.clear()
             ticks += 1
             if ticks % ticks_per_frame:
@@ -169,6 +180,14 @@ class LiveUI:
             except Exception:  # a UI hiccup must never take the chair's loop with it
                 log.exception("UI update failed")
             self.frames += 1
+
+    def _idle_frame(self) -> None:
+        try:
+            with self.viser.atomic():
+                self.status.update()
+                self.controls.update()
+        except Exception:
+            log.exception("UI update failed")
 
 
 __all__ = ["LiveUI", "UiConfig", "is_loopback", "resolve_token"]

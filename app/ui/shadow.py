@@ -1,6 +1,6 @@
 """Shadow panel: how the policy would have driven, beside the operator who drives (live figures).
 
-The figures are the runtime's :class:`~app.evaluation.shadow.ShadowTracker` (since the policy was
+The figures are the core's :class:`~app.evaluation.shadow.ShadowTracker` (since the policy was
 loaded; the same code as ``followme shadow`` offline). Human against policy ``(v, ω)`` is on the
 commands plot; the policy's intended path is drawn in the scene.
 """
@@ -11,17 +11,17 @@ import math
 
 import viser
 
-from app.core.runtime import LiveRuntime
+from app.ui.core_client import CoreClient
 
 
 def _f(value: float, fmt: str) -> str:
     return "–" if not math.isfinite(value) else format(value, fmt)
 
 
-def shadow_markdown(runtime: LiveRuntime) -> str:
-    if not runtime.has_policy:
+def shadow_markdown(runtime: CoreClient) -> str:
+    m = runtime.shadow_metrics()
+    if not runtime.has_policy or m is None:
         return "_Load a policy and choose **shadow**: it predicts beside you while you drive._"
-    m = runtime.shadow.metrics()
     if m.compared == 0:
         return "_Policy loaded. In **shadow** mode its predictions are compared with your driving here._"
     return "  \n".join(
@@ -37,7 +37,7 @@ def shadow_markdown(runtime: LiveRuntime) -> str:
 
 
 class ShadowPanel:
-    def __init__(self, server: viser.ViserServer, runtime: LiveRuntime) -> None:
+    def __init__(self, server: viser.ViserServer, runtime: CoreClient) -> None:
         self.runtime = runtime
         with server.gui.add_folder("Shadow"):
             self.text = server.gui.add_markdown(shadow_markdown(runtime))

@@ -6,9 +6,10 @@ import math
 
 import viser
 
-from app.core.runtime import LiveRuntime
+from app.core.messages import Status
+from app.ui.core_client import CoreClient
 from app.ui.state import LiveState
-from recorder.model import TickFlag
+from recorder.model import Mode, TickFlag
 
 SAFETY_FLAGS = (
     TickFlag.ESTOP,
@@ -33,11 +34,15 @@ def _age(age_s: float) -> str:
     return "never" if not math.isfinite(age_s) else f"{age_s * 1e3:.0f} ms"
 
 
-def status_markdown(runtime: LiveRuntime, state: LiveState) -> str:
+def status_markdown(runtime: CoreClient, state: LiveState) -> str:
     tick = state.tick
-    if runtime.error is not None:
-        error = f"{type(runtime.error).__name__}: {runtime.error}"
-        return f"**The control loop stopped:** {error}. The chair was told to stop."
+    if runtime.lost:
+        return (
+            f"**The chair's core is gone:** {runtime.lost}. Nothing here can drive it. The session it "
+            "was recording is recoverable: `followme recover`, or the review's Recover button."
+        )
+    if runtime.error:
+        return f"**The control loop stopped:** {runtime.error}. The chair was told to stop."
     if tick is None:
         return "Waiting for the first tick…"
     rates = state.radio_rates_hz()
@@ -55,73 +60,34 @@ def status_markdown(runtime: LiveRuntime, state: LiveState) -> str:
             for k, r in enumerate(radios, start=1)
         ),
         f"**Mode** {tick.mode.name.lower()}"
-        + (" (operator took over)" if runtime.loop.arbiter.takeover else "")
+        + (" (operator took over)" if runtime.takeover else "")
         + f"; driver: {driver.name if driver else 'nobody'}",
         f"**Applied** v {applied.v:+.2f} m/s, ω {applied.omega:+.2f} rad/s",
         "**Safety** " + (", ".join(n.lower().replace("_", " ") for n in flags) if flags else "ok"),
         "**Recording** " + (f"● {rec.elapsed_s:.0f} s, {rec.ticks} ticks" if rec.recording else "off"),
-        *practice_rows(runtime),
-        *hardware_rows(runtime),
+        *practice_rows(runtime.status),
+        *runtime.hardware_rows,
     ]
     return "  \n".join(rows)
 
 
-def practice_rows(runtime: LiveRuntime) -> list[str]:
+def practice_rows(status: Status) -> list[str]:
     """While "practice recoveries" is on: that it is, its size, and the drift now (or why it rests)."""
-    loop = runtime.loop
-    practice = loop.practice
-    if not practice.enabled:
+    if not status.practice_enabled:
         return []
-    cfg = practice.config
-    size = f"±{cfg.speed_std_mps:.2f} m/s, ±{cfg.yaw_rate_std_rps:.2f} rad/s"
-    if loop.safety.estopped:
+    std_v, std_w, drift_v, drift_w = status.practice_drift
+    size = f"±{std_v:.2f} m/s, ±{std_w:.2f} rad/s"
+    if status.estopped:
         now = "paused (e-stop)"
-    elif not loop.mode.human_drives:
-        now = f"paused ({loop.mode.name.lower()})"
+    elif not Mode.parse(status.mode).human_drives:
+        now = f"paused ({status.mode})"
     else:
-        now = f"drift now v {practice.process.speed:+.2f} m/s, ω {practice.process.yaw_rate:+.2f} rad/s"
+        now = f"drift now v {drift_v:+.2f} m/s, ω {drift_w:+.2f} rad/s"
     return [f"**Practice recoveries** on ({size}): {now}"]
 
 
-def hardware_rows(runtime: LiveRuntime) -> list[str]:
-    """The serial devices' health: connection, frames decoded and rejected, the controller's word."""
-    hardware = runtime.hardware
-    if hardware is None:
-        return []
-    rows = []
-    if hardware.uwb is not None:
-        for k, radio in enumerate(hardware.uwb.radios, start=1):
-            stats = radio.stats
-            link = "connected" if radio.connected.is_set() else "**not connected** (retrying)"
-            rows.append(
-                f"**Port {k}** {radio.config.format.name} on `{radio.config.port}`: {link}; "
-                f"{stats.good} frames, {stats.bad} bad, {stats.garbage_bytes} bytes skipped"
-            )
-    if hardware.base is not None:
-        health = hardware.base.health()
-        if not health["connected"]:
-            rows.append(f"**Base** `{hardware.base.config.port}`: **not connected** (retrying)")
-        else:
-            status = health["status"] or 0
-            words = [
-                w for bit, w in ((1, "own timeout"), (2, "e-stop pressed"), (4, "fault")) if status & bit
-            ]
-            v = health["measured_v"]
-            rows.append(
-                f"**Base** {health['firmware'] or 'connected'}: "
-                + (
-                    f"v {v:+.2f} m/s measured, ack {health['ack_p50_ms']:.1f} ms"
-                    if v is not None
-                    else "no ack yet"
-                )
-                + (f"; **{', '.join(words)}**" if words else "")
-                + (f"; {health['dropped']} commands not sent" if health["dropped"] else "")
-            )
-    return rows
-
-
 class StatusPanel:
-    def __init__(self, server: viser.ViserServer, runtime: LiveRuntime, state: LiveState) -> None:
+    def __init__(self, server: viser.ViserServer, runtime: CoreClient, state: LiveState) -> None:
         self.runtime = runtime
         self.state = state
         with server.gui.add_folder("Status"):
@@ -131,4 +97,4 @@ class StatusPanel:
         self.text.content = status_markdown(self.runtime, self.state)
 
 
-__all__ = ["SAFETY_FLAGS", "StatusPanel", "flag_names", "hardware_rows", "practice_rows", "status_markdown"]
+__all__ = ["SAFETY_FLAGS", "StatusPanel", "flag_names", "practice_rows", "status_markdown"]

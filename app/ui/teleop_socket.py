@@ -1,16 +1,15 @@
 """The teleop page and its socket (``/teleop/ws``), as the live UI's part of the gateway's site.
 
 The socket carries JSON messages between a browser operator and the :class:`~app.core.teleop.TeleopHub`
-(see ``docs/ui.md``): commands with sequence numbers and the deadman, taking and releasing control,
-the e-stop and pings from the page; a welcome, acknowledgements and, 20 times a second, what the
-chair applied and who drives, to the page.
+(see ``docs/ui.md``; every message is defined once, in :mod:`app.ui.page_messages`): commands with
+sequence numbers and the deadman, taking and releasing control, the e-stop and pings from the page; a
+welcome, acknowledgements and, 20 times a second, what the chair applied and who drives, to the page.
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
-import json
 from collections.abc import Callable
 from typing import Any
 from urllib.parse import parse_qs, urlsplit
@@ -19,6 +18,7 @@ import websockets
 from websockets.asyncio.server import ServerConnection
 
 from app.core.teleop import TeleopHub
+from app.ui import page_messages as pm
 from app.ui.gateway import CSS, HTML, JAVASCRIPT, Site
 
 TELEOP_SOCKET = "/teleop/ws"
@@ -58,13 +58,8 @@ class TeleopSocket:
         hub = self.hub
         client = hub.connect(name, address)
         await connection.send(
-            json.dumps(
-                {
-                    "type": "welcome",
-                    "id": client.client_id,
-                    "name": client.name,
-                    "limits": {"v": hub.v_limit, "omega": hub.omega_limit},
-                }
+            pm.to_page(
+                pm.Welcome(client.client_id, client.name, {"v": hub.v_limit, "omega": hub.omega_limit})
             )
         )
         pusher = asyncio.create_task(self._push_state(connection, client.client_id))
@@ -72,7 +67,7 @@ class TeleopSocket:
             async for message in connection:
                 reply = self.on_message(client.client_id, message)
                 if reply is not None:
-                    await connection.send(json.dumps(reply))
+                    await connection.send(pm.to_page(reply))
         except websockets.exceptions.ConnectionClosed:
             pass
         finally:
@@ -81,53 +76,37 @@ class TeleopSocket:
             with contextlib.suppress(asyncio.CancelledError):
                 await pusher
 
-    def on_message(self, client_id: int, message: str | bytes) -> dict[str, Any] | None:
+    def on_message(self, client_id: int, message: str | bytes) -> Any | None:
+        """Apply one page message; the reply to send back (a ``page_messages`` dataclass), if any."""
         try:
-            data = json.loads(message)
-            kind = data["type"]
-        except (ValueError, KeyError, TypeError):
-            return {"type": "error", "message": "expected a JSON object with a 'type'"}
+            parsed = pm.from_page(message)
+        except pm.PageMessageError as exc:
+            return pm.Error(str(exc))
         hub = self.hub
-        if kind == "cmd":
-            try:
-                seq = int(data["seq"])
-                v = float(data.get("v", 0.0))
-                omega = float(data.get("omega", 0.0))
-                deadman = bool(data.get("deadman", False))
-            except (KeyError, TypeError, ValueError):
-                return {"type": "error", "message": "cmd needs seq, v, omega, deadman"}
-            result = hub.command(client_id, seq, v, omega, deadman)
-            return {
-                "type": "ack",
-                "seq": seq,
-                "t": data.get("t"),
-                "accepted": result.accepted,
-                "reason": result.reason,
-            }
-        if kind == "take_control":
+        if isinstance(parsed, pm.Cmd):
+            result = hub.command(client_id, parsed.seq, parsed.v, parsed.omega, parsed.deadman)
+            return pm.Ack(parsed.seq, parsed.t, result.accepted, result.reason)
+        if isinstance(parsed, pm.TakeControl):
             hub.take_control(client_id)
-        elif kind == "release_control":
+        elif isinstance(parsed, pm.ReleaseControl):
             hub.release_control(client_id)
-        elif kind == "estop":
+        elif isinstance(parsed, pm.Estop):
             hub.estop(client_id)
-        elif kind == "ping":
-            return {"type": "pong", "t": data.get("t")}
-        else:
-            return {"type": "error", "message": f"unknown message type {kind!r}"}
+        elif isinstance(parsed, pm.Ping):
+            return pm.Pong(parsed.t)
         return None
 
     async def _push_state(self, connection: ServerConnection, client_id: int) -> None:
         with contextlib.suppress(websockets.exceptions.ConnectionClosed):
             while True:
                 driver = self.hub.driver
-                state = {
-                    "type": "state",
+                state = pm.State(
                     **self._state(),
-                    "driver": driver.name if driver else None,
-                    "you_drive": driver is not None and driver.client_id == client_id,
-                    "clients": len(self.hub.clients),
-                }
-                await connection.send(json.dumps(state))
+                    driver=driver.name if driver else None,
+                    you_drive=driver is not None and driver.client_id == client_id,
+                    clients=len(self.hub.clients),
+                )
+                await connection.send(pm.to_page(state))
                 await asyncio.sleep(STATE_PERIOD_S)
 
 

@@ -1,0 +1,292 @@
+"""The core's socket: UIs attach, send requests (:mod:`app.core.messages`), and hear the status.
+
+One listening ``SOCK_SEQPACKET`` socket in Linux's abstract namespace (no file to go stale when the
+core is killed; the name is derived from the sessions folder, so a restarted UI finds the same core).
+Each UI gets a thread that reads its datagrams and applies them to the :class:`~app.core.runtime.
+LiveRuntime`: the e-stop latches in the safety layer at once, everything else is a request the loop
+applies at the start of its next tick. Nothing here runs on the loop's thread, and the loop never
+waits on a UI: status pushes are non-blocking sends that are dropped for a UI that does not read.
+
+Losing the UI is a safety condition. A UI that closes its socket (it exited or was killed) takes its
+held command with it: the chair stops on the next tick. A UI that hangs keeps its socket but its held
+command ages, and the loop's watchdog stops the chair 250 ms after the last command. And while a
+controller drives (``autonomous``, ``baseline``), the operator's only way to take over is a UI: when
+no UI has been heard for :data:`UI_LOST_S`, the core latches the e-stop.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import select
+import socket
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+from app.core import messages as m
+from app.core.runtime import LiveRuntime, live_config_to_dict
+from app.core.teleop import HeldCommand
+from recorder.model import Mode
+
+log = logging.getLogger(__name__)
+
+UI_LOST_S = 0.5
+"""No message from any UI for this long while a controller drives: e-stop (heartbeats come every 0.1 s)."""
+STATUS_PERIOD_S = 0.2
+"""The status push: 5 times a second."""
+REPLY_WAIT_S = 5.0
+"""How long a reply waits for room in a UI's socket (statuses never wait)."""
+
+
+class CoreServer:
+    """Serves UIs for one runtime. ``start()`` binds (``OSError`` if a core already serves ``address``)."""
+
+    def __init__(
+        self,
+        runtime: LiveRuntime,
+        address: str,
+        ring: Path,
+        on_shutdown: Callable[[], None],
+    ) -> None:
+        self.runtime = runtime
+        self.address = address
+        self.ring = ring
+        self._on_shutdown = on_shutdown
+        self._listener = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        self._clients: dict[int, socket.socket] = {}
+        self._lock = threading.Lock()
+        self._closed = threading.Event()
+        self._last_heard = time.monotonic()
+        self._ui_seen = False
+        self.ui_lost = 0
+        self.started_wall = time.time()
+        self.shutdown_request: tuple[socket.socket, int] | None = None
+        """Who asked to shut down (and their request id), answered once the run is closed."""
+
+    # -- lifecycle -------------------------------------------------------------------------------------
+
+    def start(self) -> None:
+        self._listener.bind(self.address)
+        self._listener.listen(4)
+        threading.Thread(target=self._accept, name="followme-core-accept", daemon=True).start()
+        threading.Thread(target=self._pulse, name="followme-core-status", daemon=True).start()
+
+    def close(self) -> None:
+        self._closed.set()
+        with contextlib.suppress(OSError):
+            self._listener.shutdown(socket.SHUT_RDWR)
+        self._listener.close()
+        with self._lock:
+            clients = list(self._clients.values())
+            self._clients.clear()
+        for conn in clients:
+            with contextlib.suppress(OSError):
+                conn.close()
+
+    def reply(self, conn: socket.socket, request_id: int, value: dict[str, Any]) -> None:
+        self._send(conn, m.Reply(id=request_id, value=value), wait_s=REPLY_WAIT_S)
+
+    # -- threads ---------------------------------------------------------------------------------------
+
+    def _accept(self) -> None:
+        while not self._closed.is_set():
+            try:
+                conn, _ = self._listener.accept()
+            except OSError:
+                return
+            with self._lock:
+                self._clients[conn.fileno()] = conn
+            threading.Thread(target=self._serve, args=(conn,), name="followme-core-ui", daemon=True).start()
+
+    def _serve(self, conn: socket.socket) -> None:
+        key = conn.fileno()
+        try:
+            while not self._closed.is_set():
+                try:
+                    payload = conn.recv(m.MAX_MESSAGE_BYTES)
+                except OSError:
+                    break
+                if not payload:
+                    break  # the UI closed its end (or its process died)
+                self._last_heard = time.monotonic()
+                self._ui_seen = True
+                try:
+                    message = m.decode(payload)
+                except m.MessageError as exc:
+                    log.warning("bad message from a UI: %s", exc)
+                    continue
+                self._handle(conn, message)
+        finally:
+            with self._lock:
+                self._clients.pop(key, None)
+            self.runtime.operator.hold(None)  # its driver is gone: the chair stops on the next tick
+            with contextlib.suppress(OSError):
+                conn.close()
+
+    def _pulse(self) -> None:
+        """Status pushes, and the lost-UI rule, 5 and 20 times a second."""
+        next_status = 0.0
+        while not self._closed.wait(0.05):
+            self._check_ui()
+            now = time.monotonic()
+            if now >= next_status:
+                next_status = now + STATUS_PERIOD_S
+                self.broadcast()
+
+    def _check_ui(self) -> None:
+        runtime = self.runtime
+        if not self._ui_seen or runtime.estopped or runtime.mode not in (Mode.AUTONOMOUS, Mode.BASELINE):
+            return
+        if time.monotonic() - self._last_heard > UI_LOST_S:
+            self.ui_lost += 1
+            runtime.estop(f"no UI heard for {UI_LOST_S:.1f} s while {runtime.mode.name.lower()} drove")
+            log.warning("no UI heard: e-stop latched")
+
+    def broadcast(self) -> None:
+        status = self.status()
+        with self._lock:
+            clients = list(self._clients.values())
+        for conn in clients:
+            self._send(conn, status)
+
+    def _send(self, conn: socket.socket, message: m.Message, wait_s: float = 0.0) -> None:
+        """Send without blocking; with ``wait_s``, wait that long for room first (a reply must arrive:
+        a UI that was stopped for a while has a full buffer of old statuses to read through)."""
+        payload = m.encode(message)
+        deadline = time.monotonic() + wait_s
+        while True:
+            try:
+                conn.send(payload, socket.MSG_DONTWAIT)
+                return
+            except BlockingIOError:
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    return  # a status a UI does not read is dropped; the next one says it all again
+                select.select([], [conn], [], min(remaining, 0.05))
+            except OSError:
+                return  # its reader thread sees the close and cleans up
+
+    # -- requests --------------------------------------------------------------------------------------
+
+    def _handle(self, conn: socket.socket, message: m.Message) -> None:
+        if isinstance(message, m.Hold):
+            held = message
+            self.runtime.operator.hold(
+                HeldCommand(held.v, held.omega, held.received_mono, held.seq, held.driver)
+                if held.held
+                else None
+            )
+            return
+        if isinstance(message, m.EStop):
+            self.runtime.estop(message.reason)
+            self.broadcast()
+            return
+        if isinstance(message, m.Heartbeat):
+            return
+        if isinstance(message, m.Shutdown):
+            self.shutdown_request = (conn, message.id)
+            self._on_shutdown()
+            return
+        try:
+            value = self._apply(message)
+            if not isinstance(message, m.Hello):
+                self.runtime.loop.applied(timeout_s=0.5)  # the status below shows the request's effect
+        except Exception as exc:  # the UI shows the reason; the core keeps running
+            reply = m.Reply(id=message.id, ok=False, error=str(exc), kind=type(exc).__name__)
+        else:
+            reply = m.Reply(id=message.id, value=value)
+        self.broadcast()  # first: a UI that has the reply has the state after the request too
+        self._send(conn, reply, wait_s=REPLY_WAIT_S)
+
+    def _apply(self, message: m.Message) -> dict[str, Any]:
+        runtime = self.runtime
+        if isinstance(message, m.Hello):
+            welcome = m.Welcome(
+                pid=os.getpid(),
+                ring=str(self.ring),
+                mounts=[asdict(mount) for mount in runtime.mounts],
+                config=live_config_to_dict(runtime.config),
+                started_wall=self.started_wall,
+            )
+            return asdict(welcome)
+        if isinstance(message, m.ResetEStop):
+            runtime.reset_estop()
+        elif isinstance(message, m.SetMode):
+            runtime.request_mode(Mode.parse(message.mode))
+        elif isinstance(message, m.Resume):
+            runtime.request_resume()
+        elif isinstance(message, m.SetPractice):
+            runtime.set_practice(message.on)
+        elif isinstance(message, m.StartRecording):
+            return {"path": str(runtime.recording.start(message.name, message.notes))}
+        elif isinstance(message, m.StopRecording):
+            session = runtime.recording.stop()
+            return {"session": session_dict(session) if session is not None else None}
+        elif isinstance(message, m.SetNotes):
+            runtime.recording.set_notes(message.text)
+        elif isinstance(message, m.SaveLast):
+            return {"path": str(runtime.save_last(message.name))}
+        elif isinstance(message, m.LoadPolicy):
+            mode = Mode.parse(message.mode) if message.mode else None
+            runtime.load_policy(Path(message.path), candidate=message.candidate, mode=mode)
+        elif isinstance(message, m.Promote):
+            runtime.promote()
+        else:
+            raise ValueError(f"{type(message).__name__} is not a request the core takes")
+        return {}
+
+    def status(self) -> m.Status:
+        return core_status(self.runtime, self.ui_lost)
+
+
+def core_status(runtime: LiveRuntime, ui_lost: int = 0) -> m.Status:
+    """The runtime's state as the status message a UI gets."""
+    recording = runtime.recording
+    path = recording.current_path
+    stats = runtime.loop.stats
+    shadow = runtime.shadow.metrics() if runtime.has_policy else None
+    practice = runtime.loop.practice
+    return m.Status(
+        mode=runtime.mode.name.lower(),
+        estopped=runtime.estopped,
+        takeover=runtime.takeover,
+        practice_enabled=runtime.loop.practice.enabled,
+        practice=practice.describe(),
+        practice_drift=[
+            practice.config.speed_std_mps,
+            practice.config.yaw_rate_std_rps,
+            practice.process.speed,
+            practice.process.yaw_rate,
+        ],
+        recording=(
+            {"path": str(path), "elapsed_s": recording.elapsed_s, "ticks": recording.ticks}
+            if path is not None
+            else None
+        ),
+        sessions=[session_dict(s) for s in recording.sessions],
+        has_policy=runtime.has_policy,
+        policy_name=runtime.policy_name,
+        policy_dir=str(runtime.policy_dir) if runtime.policy_dir is not None else "",
+        candidate=runtime.candidate,
+        shadow=shadow.as_dict() if shadow is not None else None,
+        scheduling=runtime.scheduling,
+        loop={"ticks": stats.ticks, "skipped": stats.skipped, "lateness_ms": stats.lateness_ms()},
+        error=f"{type(runtime.error).__name__}: {runtime.error}" if runtime.error is not None else "",
+        hardware=runtime.hardware.health_rows() if runtime.hardware is not None else [],
+        ui_lost=ui_lost,
+    )
+
+
+def session_dict(session: Any) -> dict[str, Any]:
+    """A ``RecordedSession`` as JSON (its path as text)."""
+    data = asdict(session)
+    data["path"] = str(data["path"])
+    return data
+
+
+__all__ = ["STATUS_PERIOD_S", "UI_LOST_S", "CoreServer", "core_status", "session_dict"]

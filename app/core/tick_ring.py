@@ -1,0 +1,209 @@
+"""Ticks from the core to the UI: a shared-memory ring the core writes and never waits on.
+
+The core's loop writes every tick into slot ``n % capacity`` of a file in ``/dev/shm`` mapped into
+both processes, then advances the ring's write count; a UI maps the same file read-only and reads
+whatever it has not seen yet, at its own pace. This is the latest-value snapshot (the newest slot)
+and the plots' history (the slots before it) in one structure, and nothing in it can back up into the
+core: a UI that hangs only falls behind, and when it wakes it skips what was overwritten.
+
+Each slot is ``[index][payload][index]``. The writer writes the leading index, the payload, then the
+trailing index; the reader reads them in the opposite order and keeps the slot only when both indices
+equal the tick it wanted, so a slot being overwritten while it is read is never mistaken for a tick.
+(x86 and ARM64 keep a process's stores in order for another process's loads at this granularity in
+practice; the check makes a torn read detectable rather than relying on it.)
+
+A plain ``mmap`` of a ``/dev/shm`` file rather than ``multiprocessing.shared_memory``: on Python
+before 3.13 every process that *attaches* to a ``SharedMemory`` registers it with its own resource
+tracker, which unlinks the segment when that process exits, so a UI closing would delete the core's
+ring.
+
+The payload is the whole :class:`~recorder.model.Tick` but its events (variable text, rare; the UI
+does not show them): ``struct``-packed, 204 bytes, about 2 µs to write.
+"""
+
+from __future__ import annotations
+
+import math
+import mmap
+import os
+import struct
+import tempfile
+import time
+from pathlib import Path
+
+from recorder.model import Command, GroundTruth, Mode, Observation, Pose2D, Tick, TickFlag, UwbReading
+
+MAGIC = b"FMRING01"
+_HEADER = struct.Struct("<8sIIqqd")
+"""magic, capacity, slot size, write count, writer pid, wall time of the last write."""
+_COUNT_OFFSET = 16
+_BEAT_OFFSET = 32
+_RADIO = "ddBBdq"
+_PAYLOAD = struct.Struct("<qqBIdd" + _RADIO + _RADIO + "Bdd" + "Bdd" + "dd" + "Bdddddd")
+_INDEX = struct.Struct("<q")
+SLOT_BYTES = _INDEX.size + _PAYLOAD.size + _INDEX.size
+DEFAULT_CAPACITY = 4096
+"""Slots: 82 s of ticks, so a UI that stalls for a minute still finds its plots' history."""
+_NAN = math.nan
+
+
+def default_ring_dir() -> Path:
+    shm = Path("/dev/shm")
+    return shm if shm.is_dir() and os.access(shm, os.W_OK) else Path(tempfile.gettempdir())
+
+
+def _pack(tick: Tick) -> tuple[object, ...]:
+    values: list[object] = [
+        tick.index,
+        tick.stamp_ns,
+        int(tick.mode),
+        int(tick.flags),
+        tick.lateness_s,
+        tick.human_age_s,
+    ]
+    for r in tick.observation.radios:
+        values += [r.range_m, r.aoa_rad, r.range_valid, r.aoa_valid, r.age_s, r.stamp_ns]
+    for command in (tick.human, tick.controller):
+        values += (True, command.v, command.omega) if command is not None else (False, _NAN, _NAN)
+    values += [tick.applied.v, tick.applied.omega]
+    truth = tick.truth
+    if truth is None:
+        values += [False, _NAN, _NAN, _NAN, _NAN, _NAN, _NAN]
+    else:
+        values += [True, truth.leader.x, truth.leader.y, truth.leader.yaw]
+        values += [truth.chair.x, truth.chair.y, truth.chair.yaw]
+    return tuple(values)
+
+
+def _unpack(values: tuple[object, ...]) -> Tick:
+    v = values
+    radios = (
+        UwbReading(v[6], v[7], bool(v[8]), bool(v[9]), v[10], v[11]),  # type: ignore[arg-type]
+        UwbReading(v[12], v[13], bool(v[14]), bool(v[15]), v[16], v[17]),  # type: ignore[arg-type]
+    )
+    human = Command(v[19], v[20]) if v[18] else None  # type: ignore[arg-type]
+    controller = Command(v[22], v[23]) if v[21] else None  # type: ignore[arg-type]
+    truth = (
+        GroundTruth(Pose2D(v[27], v[28], v[29]), Pose2D(v[30], v[31], v[32]))  # type: ignore[arg-type]
+        if v[26]
+        else None
+    )
+    return Tick(
+        index=v[0],  # type: ignore[arg-type]
+        stamp_ns=v[1],  # type: ignore[arg-type]
+        mode=Mode(v[2]),  # type: ignore[arg-type]
+        observation=Observation(radios, v[1]),  # type: ignore[arg-type]
+        applied=Command(v[24], v[25]),  # type: ignore[arg-type]
+        human=human,
+        human_age_s=v[5],  # type: ignore[arg-type]
+        controller=controller,
+        flags=TickFlag(v[3]),  # type: ignore[arg-type]
+        lateness_s=v[4],  # type: ignore[arg-type]
+        truth=truth,
+    )
+
+
+class TickRingWriter:
+    """The core's side: a tick sink that publishes every tick (create, then ``on_tick`` per tick)."""
+
+    def __init__(self, path: Path, capacity: int = DEFAULT_CAPACITY) -> None:
+        self.path = Path(path)
+        self.capacity = capacity
+        size = _HEADER.size + capacity * SLOT_BYTES
+        fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_TRUNC, 0o600)
+        try:
+            os.ftruncate(fd, size)
+            self._map = mmap.mmap(fd, size)
+        finally:
+            os.close(fd)
+        self._count = 0
+        _HEADER.pack_into(self._map, 0, MAGIC, capacity, SLOT_BYTES, 0, os.getpid(), time.time())
+
+    def on_tick(self, tick: Tick) -> None:
+        n = self._count
+        offset = _HEADER.size + (n % self.capacity) * SLOT_BYTES
+        buf = self._map
+        _INDEX.pack_into(buf, offset, n)
+        _PAYLOAD.pack_into(buf, offset + _INDEX.size, *_pack(tick))
+        _INDEX.pack_into(buf, offset + SLOT_BYTES - _INDEX.size, n)
+        self._count = n + 1
+        struct.pack_into("<q", buf, _COUNT_OFFSET, n + 1)
+        struct.pack_into("<d", buf, _BEAT_OFFSET, time.time())
+
+    def close(self, unlink: bool = True) -> None:
+        self._map.close()
+        if unlink:
+            self.path.unlink(missing_ok=True)
+
+
+class RingFormatError(ValueError):
+    """The file is not a tick ring of this version."""
+
+
+class TickRingReader:
+    """The UI's side: ``read_new()`` returns the ticks written since the last call, oldest first."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = Path(path)
+        with open(self.path, "rb") as f:
+            self._map = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
+        magic, capacity, slot, count, pid, _ = _HEADER.unpack_from(self._map, 0)
+        if magic != MAGIC or slot != SLOT_BYTES:
+            self._map.close()
+            raise RingFormatError(f"{self.path} is not a followme tick ring of this version")
+        self.capacity: int = capacity
+        self.writer_pid: int = pid
+        self.next = count
+        """The next tick number to read (a new reader starts at the newest)."""
+        self.missed = 0
+        """Ticks overwritten before this reader got to them (a stalled UI)."""
+
+    @property
+    def written(self) -> int:
+        return int(struct.unpack_from("<q", self._map, _COUNT_OFFSET)[0])
+
+    @property
+    def last_write_wall(self) -> float:
+        """``time.time()`` of the core's last tick (stops advancing when the core stops)."""
+        return float(struct.unpack_from("<d", self._map, _BEAT_OFFSET)[0])
+
+    def history(self, ticks: int) -> list[Tick]:
+        """Up to ``ticks`` of the newest ticks (what a UI shows when it attaches), oldest first."""
+        count = self.written
+        self.next = max(0, count - min(ticks, self.capacity - 1))
+        return self.read_new()
+
+    def read_new(self, limit: int | None = None) -> list[Tick]:
+        count = self.written
+        if count - self.next >= self.capacity:  # lapped: what was not read is gone
+            skip = count - self.capacity + 1
+            self.missed += skip - self.next
+            self.next = skip
+        end = count if limit is None else min(count, self.next + limit)
+        out: list[Tick] = []
+        buf = self._map
+        while self.next < end:
+            n = self.next
+            offset = _HEADER.size + (n % self.capacity) * SLOT_BYTES
+            trailing = _INDEX.unpack_from(buf, offset + SLOT_BYTES - _INDEX.size)[0]
+            values = _PAYLOAD.unpack_from(buf, offset + _INDEX.size)
+            leading = _INDEX.unpack_from(buf, offset)[0]
+            self.next = n + 1
+            if leading == trailing == n:
+                out.append(_unpack(values))
+            else:  # overwritten while read: the writer lapped this reader
+                self.missed += 1
+        return out
+
+    def close(self) -> None:
+        self._map.close()
+
+
+__all__ = [
+    "DEFAULT_CAPACITY",
+    "SLOT_BYTES",
+    "RingFormatError",
+    "TickRingReader",
+    "TickRingWriter",
+    "default_ring_dir",
+]
