@@ -34,6 +34,7 @@ from app.sim.takeover import TakeoverConfig, TakeoverSupervisor
 from app.sim.world import SimBase, SimConfig, SimUwbSource, SimWorld
 from recorder.model import Mode, Tick
 from recorder.writer import SessionWriter
+from recorder.writer_process import SessionWriterProcess
 
 ControllerName = Literal["expert", "baseline", "policy", "shadow"]
 
@@ -64,6 +65,11 @@ class SimulateConfig:
     takeover: TakeoverConfig | None = None
     """With ``controller="policy"``: the demonstrator supervises and takes over when the policy errs
     (:mod:`app.sim.takeover`), so the session records interventions (a DAgger round)."""
+    writer_process: bool | None = None
+    """Record through a writer process (:mod:`recorder.writer_process`), so storage runs beside the
+    simulation on another core instead of after it on the same interpreter. ``None``: when the run is
+    at least :data:`WRITER_PROCESS_MIN_S` of simulated time (a writer process takes a few hundred
+    milliseconds to start, more than a short run saves)."""
 
 
 class _DistanceTracker:
@@ -159,6 +165,10 @@ def session_metadata(config: SimulateConfig, sim: SimConfig, duration_s: float) 
     }
 
 
+WRITER_PROCESS_MIN_S = 300.0
+"""Simulated runs at least this long record through a writer process by default (measured in
+``bench/bench_simulate_record.py``)."""
+
 _MODES = {"expert": Mode.MANUAL, "baseline": Mode.BASELINE, "policy": Mode.AUTONOMOUS, "shadow": Mode.SHADOW}
 
 
@@ -216,7 +226,13 @@ def run_simulation(
     if supervisor is not None:
         supervisor.bind(loop.request_resume)
     tracker = _DistanceTracker()
-    writer = SessionWriter(config.out, session_metadata(config, sim_config, duration_s))
+    use_process = config.writer_process
+    if use_process is None:
+        use_process = duration_s >= WRITER_PROCESS_MIN_S and not config.realtime
+    metadata = session_metadata(config, sim_config, duration_s)
+    writer = (
+        SessionWriterProcess(config.out, metadata) if use_process else SessionWriter(config.out, metadata)
+    )
     loop.add_sink_now(writer)
     loop.add_sink_now(tracker)
     for sink in sinks:

@@ -156,6 +156,7 @@ def chair(
     policy: Path | None = None,
     scenario: str = "random",
     duration_s: float = 3600,
+    writer_process: bool = False,
 ) -> Iterator[tuple[CoreClient, LiveUI | None]]:
     """A core process and, with ``ui``, the viser UI in this process attached to it."""
     config = LiveConfig(
@@ -164,6 +165,7 @@ def chair(
         scenario=scenario,
         policy=policy,
         duration_s=duration_s,
+        writer_process=writer_process,
     )
     process = spawn_core(config)
     client = CoreClient(core_address(sessions), process=process)
@@ -245,9 +247,10 @@ def _lateness(
     *,
     retrain_on: Path | None = None,
     hog: int = 0,
+    writer_process: bool = False,
 ) -> dict[str, float]:
     row = sessions / f"row-{time.monotonic_ns()}"
-    with chair(row, ui=browser is not None, policy=policy) as (client, ui):
+    with chair(row, ui=browser is not None, policy=policy, writer_process=writer_process) as (client, ui):
         page = None
         if policy is not None:
             client.request_mode(Mode.SHADOW)
@@ -322,6 +325,14 @@ def bench_lateness(browser: Any, sessions: Path, seconds: float) -> None:
         (
             f"… shadow + {cores} plain CPU hogs at normal priority (one a core)",
             _lateness(seconds, sessions, browser, policy, hog=cores),
+        ),
+        (
+            "peer, the session written by a writer process instead of a thread of the core",
+            _lateness(seconds, sessions, None, writer_process=True),
+        ),
+        (
+            f"… shadow + {cores} hogs, the session written by a writer process",
+            _lateness(seconds, sessions, browser, policy, hog=cores, writer_process=True),
         ),
     ]
     for name, r in rows:

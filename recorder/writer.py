@@ -95,12 +95,38 @@ class _AttachmentJob:
     create_time_ns: int
 
 
+@dataclass(frozen=True, slots=True)
+class EncodedTick:
+    """A tick already serialized (``TickEncoder.encode``), with what the session's statistics count.
+
+    What another process hands a writer (:mod:`recorder.writer_process`): the bytes, not the tick.
+    """
+
+    stamp_ns: int
+    index: int
+    mode: int
+    flags: int
+    messages: list[tuple[str, bytes]]
+    event_kinds: tuple[str, ...] = ()
+
+
 class _Close:
     """The sentinel that tells the writer thread to finish the file and stop."""
 
 
 _CLOSE = _Close()
-_Job = Tick | _MetadataJob | _AttachmentJob | _Close
+_Job = Tick | EncodedTick | _MetadataJob | _AttachmentJob | _Close
+
+
+def check_tick_order(path: str, last_stamp_ns: int | None, stamp_ns: int, index: int) -> None:
+    """``ValueError`` unless the tick comes after the last one (the reader aligns rows by stamp)."""
+    if last_stamp_ns is not None and stamp_ns <= last_stamp_ns:
+        raise ValueError(
+            f"{path}: tick {index} has stamp_ns {stamp_ns}, not after the previous tick's "
+            f"{last_stamp_ns}; a session's tick stamps must strictly increase"
+        )
+    if index < 0:
+        raise ValueError(f"{path}: tick index must be >= 0, got {index}")
 
 
 class SessionWriter:
@@ -123,7 +149,14 @@ class SessionWriter:
         chunk_size: int = 1024 * 1024,
         flush_interval_s: float = 0.75,
         fsync: bool = True,
+        claimed: bool = False,
+        background: bool = True,
     ) -> None:
+        """``claimed``: the caller already created ``path``, empty, to claim the name (a writer process's
+        parent does, so that a bad path fails in the caller's process at once). ``background=False``:
+        no writer thread; every call writes at once on the caller's thread and the open chunk is
+        flushed every ``flush_interval_s`` from :meth:`write_encoded` or :meth:`flush_if_due` (a writer
+        process, whose only job this is, saves the hand-over between two threads)."""
         if flush_interval_s <= 0:
             raise ValueError(f"flush_interval_s must be positive, got {flush_interval_s}")
         if compression not in _COMPRESSION:
@@ -148,7 +181,10 @@ class SessionWriter:
         self._interventions = 0
         self._event_counts: dict[str, int] = {}
         try:
-            self._stream: IO[bytes] = open(self.path, "xb")  # noqa: SIM115 - closed by the writer thread
+            if claimed and os.path.getsize(self.path) != 0:
+                raise FileExistsError(errno.EEXIST, "the claimed file is not empty", self.path)
+            # closed by the writer thread
+            self._stream: IO[bytes] = open(self.path, "r+b" if claimed else "xb")  # noqa: SIM115
         except OSError as exc:
             raise WriterError(self.path, f"cannot create the session file: {exc.strerror or exc}") from exc
         try:
@@ -175,8 +211,12 @@ class SessionWriter:
             os.unlink(self.path)
             raise WriterError(self.path, f"cannot start the session file: {exc}") from exc
         self._encoder = TickEncoder()
+        self._background = background
+        self._next_flush = time.monotonic() + flush_interval_s
+        self._dirty = False
         self._thread = threading.Thread(target=self._run, name=f"SessionWriter({self.path})", daemon=True)
-        self._thread.start()
+        if background:
+            self._thread.start()
         # A forgotten close() at interpreter exit still finishes the file (atexit runs before daemon
         # threads are frozen).
         atexit.register(self._close_at_exit)
@@ -186,19 +226,36 @@ class SessionWriter:
     def write(self, tick: Tick) -> None:
         """Queue one tick for writing. Never blocks on I/O; raises the writer thread's error, if any."""
         self._check_usable()
-        stamp = tick.stamp_ns
-        if self._last_stamp_ns is not None and stamp <= self._last_stamp_ns:
-            raise ValueError(
-                f"{self.path}: tick {tick.index} has stamp_ns {stamp}, not after the previous tick's "
-                f"{self._last_stamp_ns}; a session's tick stamps must strictly increase"
-            )
-        if tick.index < 0:
-            raise ValueError(f"{self.path}: tick index must be >= 0, got {tick.index}")
+        self._check_stamp(tick.stamp_ns, tick.index)
+        self._ticks_queued += 1
+        self._queue.put(tick)
+
+    def write_encoded(self, tick: EncodedTick) -> None:
+        """Queue a tick serialized elsewhere (same rules as :meth:`write`)."""
+        self._check_usable()
+        self._check_stamp(tick.stamp_ns, tick.index)
+        self._ticks_queued += 1
+        if self._background:
+            self._queue.put(tick)
+        else:
+            self._write_encoded(tick)
+            self._dirty = True
+            self.flush_if_due()
+
+    def flush_if_due(self) -> None:
+        """Without a writer thread: close and flush the open chunk once ``flush_interval_s`` passed."""
+        now = time.monotonic()
+        if now >= self._next_flush:
+            if self._dirty:
+                self._sync()
+                self._dirty = False
+            self._next_flush = now + self._flush_interval_s
+
+    def _check_stamp(self, stamp: int, index: int) -> None:
+        check_tick_order(self.path, self._last_stamp_ns, stamp, index)
         if self._first_stamp_ns is None:
             self._first_stamp_ns = stamp
         self._last_stamp_ns = stamp
-        self._ticks_queued += 1
-        self._queue.put(tick)
 
     def on_tick(self, tick: Tick) -> None:
         """The ``app.core.loop.TickSink`` interface: the same as :meth:`write`."""
@@ -211,7 +268,14 @@ class SessionWriter:
     def add_metadata(self, name: str, data: Mapping[str, str]) -> None:
         """Queue a named string→string metadata record, written in order with the ticks."""
         self._check_usable()
-        self._queue.put(_MetadataJob(name, check_record(name, data)))
+        self._submit(_MetadataJob(name, check_record(name, data)))
+
+    def _submit(self, job: _MetadataJob | _AttachmentJob) -> None:
+        if self._background:
+            self._queue.put(job)
+        else:
+            self._write_job(job)
+            self._dirty = True
 
     def add_attachment(
         self,
@@ -228,7 +292,7 @@ class SessionWriter:
         now = time.time_ns()
         if log_time_ns is None:
             log_time_ns = self._last_stamp_ns if self._last_stamp_ns is not None else now
-        self._queue.put(_AttachmentJob(name, bytes(data), media_type, log_time_ns, now))
+        self._submit(_AttachmentJob(name, bytes(data), media_type, log_time_ns, now))
 
     @property
     def queue_depth(self) -> int:
@@ -250,10 +314,14 @@ class SessionWriter:
             return self._stats
         if not self._closed:
             self._closed = True
-            self._queue.put(_CLOSE)
-            self._wake.set()
             atexit.unregister(self._close_at_exit)
-        self._thread.join()
+            if self._background:
+                self._queue.put(_CLOSE)
+                self._wake.set()
+            else:
+                self._finish()
+        if self._background:
+            self._thread.join()
         if self._error is not None:
             raise self._writer_error() from self._error
         if (late := self._queue.qsize()) > 0:  # a write() racing close() from another thread
@@ -340,6 +408,8 @@ class SessionWriter:
                     break
                 if isinstance(job, Tick):
                     self._write_tick(job)
+                elif isinstance(job, EncodedTick):
+                    self._write_encoded(job)
                 elif isinstance(job, _Close):
                     self._finish()
                     return
@@ -373,6 +443,18 @@ class SessionWriter:
         self._interventions += (int(tick.flags) & _INTERVENTION) != 0
         for event in tick.events:
             self._event_counts[event.kind.value] = self._event_counts.get(event.kind.value, 0) + 1
+
+    def _write_encoded(self, tick: EncodedTick) -> None:
+        stamp, channels, add = tick.stamp_ns, self._channels, self._mcap.add_message
+        sequence = tick.index & 0xFFFFFFFF
+        for topic, data in tick.messages:
+            add(channels[topic], stamp, data, stamp, sequence)
+        self.messages_written += len(tick.messages)
+        self.ticks_written += 1
+        self._mode_ticks[tick.mode] = self._mode_ticks.get(tick.mode, 0) + 1
+        self._interventions += (tick.flags & _INTERVENTION) != 0
+        for kind in tick.event_kinds:
+            self._event_counts[kind] = self._event_counts.get(kind, 0) + 1
 
     def _write_job(self, job: _MetadataJob | _AttachmentJob) -> None:
         if isinstance(job, _MetadataJob):
@@ -427,4 +509,4 @@ def _fsync_dir(path: str) -> None:
         os.close(fd)
 
 
-__all__ = ["Compression", "SessionWriter", "WriterStats"]
+__all__ = ["Compression", "EncodedTick", "SessionWriter", "WriterStats", "check_tick_order"]

@@ -22,6 +22,7 @@ from pathlib import Path
 from app.core.loop import ControlLoop
 from app.evaluation.shadow import ShadowTracker
 from recorder.writer import SessionWriter, WriterStats
+from recorder.writer_process import SessionWriterProcess
 
 
 @dataclass(frozen=True)
@@ -42,7 +43,7 @@ SHADOW_RECORD = "followme.shadow"
 """Metadata record with the shadow figures of a session recorded while a policy predicted."""
 
 
-def attach_checkpoint(writer: SessionWriter, folder: Path) -> None:
+def attach_checkpoint(writer: SessionWriter | SessionWriterProcess, folder: Path) -> None:
     """Attach the policy's checkpoint files (``policy/<name>``), so the session says what predicted."""
     for file in sorted(folder.iterdir()):
         if file.is_file():
@@ -80,14 +81,17 @@ class RecordingControl:
         folder: Path,
         metadata: Callable[[], dict[str, str]],
         policy_dir: Callable[[], Path | None] = lambda: None,
+        writer_process: bool = False,
     ) -> None:
+        """``writer_process``: record through :class:`~recorder.writer_process.SessionWriterProcess`."""
         self._loop = loop
         self.folder = folder
         self._metadata = metadata
         self._policy_dir = policy_dir
         self._shadow: ShadowTracker | None = None
         self._lock = threading.Lock()
-        self._writer: SessionWriter | None = None
+        self._writer: SessionWriter | SessionWriterProcess | None = None
+        self._writer_process = writer_process
         self._name = ""
         self._started = 0.0
         self.sessions: list[RecordedSession] = []
@@ -119,7 +123,7 @@ class RecordingControl:
             started = time.time()
             path = free_path(self.folder, timestamped_stem(name, started), ".mcap")
             metadata = {**self._metadata(), "session_name": name or path.stem, "operator_notes": notes}
-            writer = SessionWriter(path, metadata)
+            writer = (SessionWriterProcess if self._writer_process else SessionWriter)(path, metadata)
             policy = self._policy_dir()
             if policy is not None:
                 attach_checkpoint(writer, policy)

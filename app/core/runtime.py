@@ -127,6 +127,9 @@ class LiveConfig:
     shadow gets a small disturbance before the safety layer (:mod:`app.core.practice`)."""
     practice_disturbance: DisturbanceConfig = field(default_factory=DisturbanceConfig)
     """Its size and pace (the simulator's DART defaults); seeded from ``seed``."""
+    writer_process: bool = False
+    """Record through a writer process (:mod:`recorder.writer_process`) instead of a writer thread of
+    the core (``bench/bench_live.py`` measures both)."""
 
     def __post_init__(self) -> None:
         if self.uwb not in ("sim", "serial"):
@@ -247,7 +250,11 @@ class LiveRuntime:
         if self.supervisor is not None:
             self.supervisor.bind(self.loop.request_resume)
         self.recording = RecordingControl(
-            self.loop, config.sessions, self.session_metadata, lambda: self.policy_dir
+            self.loop,
+            config.sessions,
+            self.session_metadata,
+            lambda: self.policy_dir,
+            writer_process=config.writer_process,
         )
         self.candidate = False
         """The loaded policy is a fresh retrain not yet promoted: it may predict (shadow), not drive."""
