@@ -264,7 +264,7 @@ def _lateness(
         retrains = 0
 
         def retrain() -> Any:
-            from app.retrain import RetrainRequest
+            from app.ui.retraining import RetrainRequest
 
             nonlocal retrains
             retrains += 1

@@ -9,8 +9,8 @@ from typing import Any
 
 import pytest
 
-from app.retrain import PolicyRegistry, RetrainJob, RetrainManager, RetrainRequest, todays_sessions
 from app.simulate import SimulateConfig, run_simulation
+from app.ui.retraining import PolicyRegistry, RetrainJob, RetrainManager, RetrainRequest, todays_sessions
 from trainer.policy import PolicyController
 
 pytestmark = pytest.mark.slow

@@ -1,6 +1,6 @@
 """Retrain panel: pick sessions, model, inputs and weighting; one button; progress; promote; pick again.
 
-Training runs in a child process (:mod:`app.retrain`), so the loop keeps its ticks. When it is done
+Training runs in a child process (:mod:`app.ui.retraining`), so the loop keeps its ticks. When it is done
 the new policy's offline test MSE is shown beside the current policy's, with what its demonstrations
 cover and a warning for each gap (:mod:`trainer.coverage`), and it is loaded as the shadow candidate:
 it predicts beside the operator and cannot drive until "Promote to drive".
@@ -16,8 +16,8 @@ from typing import Any
 
 import viser
 
-from app.retrain import RetrainManager, RetrainRequest, RetrainStatus, todays_sessions
 from app.ui.core_client import CoreClient
+from app.ui.retraining import RetrainManager, RetrainRequest, RetrainStatus, todays_sessions
 from recorder.labels import LabelsError, labels_path, load_labels
 from recorder.model import Mode
 

@@ -23,13 +23,13 @@ import threading
 from dataclasses import dataclass
 from typing import Any
 
-from app.retrain import RetrainManager
 from app.ui.controls import ControlsPanel
 from app.ui.core_client import CoreClient
 from app.ui.gateway import Gateway
 from app.ui.plots import PlotsPanel
 from app.ui.recording import RecordingPanel
 from app.ui.retrain import RetrainPanel
+from app.ui.retraining import RetrainManager
 from app.ui.scene import ScenePanel
 from app.ui.shadow import ShadowPanel
 from app.ui.state import LiveState

@@ -82,13 +82,32 @@ class NumpyLSTM:
 
 
 class StaggeredLSTMStepper:
-    """Per tick, the output of :meth:`NumpyLSTM.predict` over the window ending at this tick."""
+    """Per tick, the output of :meth:`NumpyLSTM.predict` over the window ending at this tick.
+
+    Written for a cold CPU: a 50 Hz loop finds the caches cold every tick (measured on this project's
+    VM: 44 µs a step back to back, 164 µs after the 20 ms sleep between ticks), and then the cost is
+    the number of numpy calls and fresh arrays, not the arithmetic. So the gates are reordered
+    ``(i, f, o, g)`` and the sigmoid gates' weights halved once at load: one ``tanh`` over all four
+    gates, then ``0.5 * t + 0.5`` on the first three is their sigmoid (halving is exact in binary
+    floating point, so this is the same number as ``0.5 * (1 + tanh(0.5 * x))``), and every step
+    works in place in preallocated buffers: ten numpy calls, no allocation.
+    """
 
     def __init__(self, model: NumpyLSTM) -> None:
         self._m = model
         w, hidden = model.window, model.hidden
+        h = hidden
+        order = np.r_[0 : 2 * h, 3 * h : 4 * h, 2 * h : 3 * h]  # (i, f, g, o) -> (i, f, o, g)
+        scale = np.ones(4 * h, dtype=np.float32)
+        scale[: 3 * h] = 0.5
+        self._w_ih = np.ascontiguousarray(model.w_ih_t[:, order] * scale)
+        self._w_hh = np.ascontiguousarray(model.w_hh_t[:, order] * scale)
+        self._bias = np.ascontiguousarray(model.bias[order] * scale)
         self._h = np.zeros((w, hidden), dtype=np.float32)
         self._c = np.zeros((w, hidden), dtype=np.float32)
+        self._gates = np.empty((w, 4 * h), dtype=np.float32)
+        self._ig = np.empty((w, hidden), dtype=np.float32)
+        self._p = np.empty(4 * h, dtype=np.float32)
         self._oldest = 0
         """Row of the chain that has read ``W - 1`` ticks (it completes a window on the next tick)."""
         self._started = False
@@ -98,14 +117,27 @@ class StaggeredLSTMStepper:
 
     def step(self, x: F32) -> F64:
         m = self._m
-        p = np.asarray(x, dtype=np.float32) @ m.w_ih_t + m.bias
         if not self._started:
-            return self._seed(p)
-        self._h, self._c = m.cell(self._h @ m.w_hh_t + p, self._c)
+            return self._seed(np.asarray(x, dtype=np.float32) @ m.w_ih_t + m.bias)
+        h, c, gates, ig, p = self._h, self._c, self._gates, self._ig, self._p
+        hidden = m.hidden
+        np.matmul(np.asarray(x, dtype=np.float32), self._w_ih, out=p)
+        p += self._bias
+        np.matmul(h, self._w_hh, out=gates)
+        gates += p
+        np.tanh(gates, out=gates)
+        sig = gates[:, : 3 * hidden]
+        sig *= 0.5
+        sig += 0.5  # i, f, o: sigmoids now
+        np.multiply(gates[:, :hidden], gates[:, 3 * hidden :], out=ig)  # i * g
+        c *= gates[:, hidden : 2 * hidden]  # f * c
+        c += ig
+        np.tanh(c, out=h)
+        h *= gates[:, 2 * hidden : 3 * hidden]  # o * tanh(c)
         r = self._oldest
-        out = self._h[r] @ m.head_t + m.head_b
-        self._h[r] = 0.0  # that chain is done: it restarts as the newest one
-        self._c[r] = 0.0
+        out = h[r] @ m.head_t + m.head_b
+        h[r] = 0.0  # that chain is done: it restarts as the newest one
+        c[r] = 0.0
         self._oldest = (r + 1) % m.window
         result: F64 = out.astype(np.float64)
         return result
