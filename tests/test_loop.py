@@ -260,3 +260,49 @@ def test_real_time_clock_keeps_the_grid_and_skips_overruns():
     assert late.index >= 12
     assert late.stamp_ns - first.stamp_ns == late.index * 10_000_000, "stamps sit on the tick grid"
     assert 0.0 <= late.lateness_s < 0.01
+
+
+def test_the_real_time_clock_calls_its_hook_just_before_each_deadline():
+    from app.core.clock import WARM_LEAD_S
+
+    clock = RealTimeClock(period_s=0.01)
+    calls: list[float] = []
+    clock.before_deadline = lambda: calls.append(time.perf_counter())
+    first = clock.tick()  # the first tick does not wait
+    starts = []
+    for _ in range(5):
+        clock.tick()
+        starts.append(time.perf_counter())
+    assert len(calls) == 5 and first.index == 0
+    for called, started in zip(calls, starts, strict=True):
+        assert 0 < started - called < WARM_LEAD_S + 0.003  # before the tick, about the lead ahead
+
+
+def test_a_failing_hook_is_dropped_and_the_ticks_go_on():
+    clock = RealTimeClock(period_s=0.01)
+
+    def broken() -> None:
+        raise RuntimeError("warm-up failed")
+
+    clock.before_deadline = broken
+    ticks = [clock.tick() for _ in range(4)]
+    assert [t.index for t in ticks] == [0, 1, 2, 3]
+    assert clock.before_deadline is None
+
+
+def test_the_loop_warms_the_controller_of_its_mode():
+    warmed: list[str] = []
+
+    class Warmable(Constant):
+        def warm(self) -> None:
+            warmed.append("policy")
+
+    loop = ControlLoop(
+        clock=RealTimeClock(period_s=0.005),
+        uwb=Radios(),
+        base=Base(),
+        policy=Warmable(Command(0.2, 0.0)),
+        mode=Mode.SHADOW,
+    )
+    loop.run(max_ticks=4)
+    assert warmed == ["policy"] * 3  # before each deadline but the first tick's

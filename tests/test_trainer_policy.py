@@ -192,3 +192,14 @@ def test_loading_a_checkpoint_gives_the_same_policy(tmp_path: Path) -> None:
     fresh = PolicyController(result.artifact)
     for r in (1.5, 2.0, 2.5):
         assert policy.step(obs(r)) == fresh.step(obs(r))
+
+
+def test_warming_up_changes_nothing_the_policy_answers(lstm100: PolicyController, tmp_path: Path) -> None:
+    twin = PolicyController(lstm100.artifact)
+    plain = PolicyController(lstm100.artifact)
+    rng = np.random.default_rng(5)
+    for k in range(150):
+        reading = UwbReading(2.0 + rng.normal(0, 0.1), rng.normal(0, 0.2), True, True, 0.01, k + 1)
+        observation = Observation((reading, reading), 1_000_000_000 + k * 20_000_000)
+        twin.warm()  # what the live loop does before each deadline
+        assert twin.step(observation) == plain.step(observation)

@@ -37,6 +37,7 @@ from recorder.model import STOP, TICK_PERIOD_S, Command, Observation
 from trainer.artifact import ModelArtifact
 from trainer.checkpoint import Checkpoint, load_checkpoint
 from trainer.features import observation_features
+from trainer.policies.base import Stepper
 
 
 @dataclass(frozen=True)
@@ -66,6 +67,8 @@ class PolicyController:
         self._y_mean = norm.y_mean
         self._y_std = norm.y_std
         self._stepper = self.artifact.numpy.stepper()
+        self._twin: Stepper | None = None
+        """A second stepper on scratch state, for :meth:`warm` (made on its first call)."""
         self._last_x: np.ndarray | None = None
         self._run = 0
         self._last_stamp = 0
@@ -92,6 +95,18 @@ class PolicyController:
     def true_target_distance_m(self) -> float:
         """The demonstrations' mean ground-truth distance (NaN unless they were all simulated)."""
         return self.checkpoint.mean_true_following_distance_m if self.checkpoint is not None else math.nan
+
+    def warm(self) -> None:
+        """Run the model's code path on a twin of its state, changing nothing the policy answers.
+
+        The live loop calls this just before each deadline: a 50 Hz step otherwise starts with cold
+        caches after every sleep, several times slower than the same step warm. It costs a step of
+        CPU per tick (tens of microseconds), spent while the loop waits.
+        """
+        x = self._last_x if self._last_x is not None else self._x_mean * 0.0
+        if self._twin is None:
+            self._twin = self.artifact.numpy.stepper()
+        self._twin.step(x)
 
     def reset(self) -> None:
         """Forget the window: the next usable observation starts a new one (as after a gap)."""

@@ -9,11 +9,18 @@ the same code for both.
 
 from __future__ import annotations
 
+import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
 
 from recorder.model import TICK_PERIOD_S
+
+log = logging.getLogger(__name__)
+
+WARM_LEAD_S = 0.002
+"""How long before a deadline the real-time clock calls its ``before_deadline`` hook."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -59,12 +66,17 @@ class RealTimeClock:
 
     If the loop overruns by a whole period or more, the missed slots are skipped (counted in
     ``skipped``) rather than run back-to-back: a control loop should act on the present, not catch up.
+
+    ``before_deadline``, when set, is called :data:`WARM_LEAD_S` before each deadline, while the loop
+    would otherwise sleep: the loop warms its controller's code path there (see
+    :meth:`app.core.loop.ControlLoop.warm`), so that the tick itself does not start cold.
     """
 
     def __init__(self, period_s: float = TICK_PERIOD_S) -> None:
         if not period_s > 0:
             raise ValueError(f"period must be > 0 s, got {period_s}")
         self.period_s = period_s
+        self.before_deadline: Callable[[], None] | None = None
         self._start: float | None = None
         self._epoch_ns = 0
         self._index = -1
@@ -78,6 +90,15 @@ class RealTimeClock:
         self._index += 1
         deadline = self._start + self._index * self.period_s
         remaining = deadline - time.perf_counter()
+        hook = self.before_deadline
+        if hook is not None and remaining > WARM_LEAD_S:
+            time.sleep(remaining - WARM_LEAD_S)
+            try:
+                hook()
+            except Exception:  # a warm-up is an optimisation: it must never cost a tick
+                log.exception("before_deadline hook failed; dropped")
+                self.before_deadline = None
+            remaining = deadline - time.perf_counter()
         if remaining > 0:
             time.sleep(remaining)
         now = time.perf_counter()

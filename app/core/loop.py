@@ -139,6 +139,8 @@ class ControlLoop:
         self.last_tick: Tick | None = None
         self._pending_events.extend(self._set_mode(mode))
         self._pending_events.append(Event(EventKind.SESSION_START, mode.name.lower()))
+        if hasattr(clock, "before_deadline"):
+            clock.before_deadline = self.warm
 
     # -- requests from any thread -------------------------------------------------------------------
 
@@ -216,6 +218,19 @@ class ControlLoop:
         self._requests.put(remove)
         if wait:
             done.wait(timeout_s)
+
+    def warm(self) -> None:
+        """Just before a deadline (the real-time clock calls it): let the mode's controller warm up.
+
+        A controller with a ``warm()`` method (a learned policy) runs its code path on scratch state
+        there, so that its step on the tick finds the CPU's caches warm: measured on this project's
+        VM, an LSTM step after 20 ms of sleep took 255 µs at the median, and 79 µs right after a step
+        of a twin on other arrays. Called on the loop's own thread, between two ticks.
+        """
+        controller = self._controller_for(self.arbiter.mode)
+        warm = getattr(controller, "warm", None)
+        if warm is not None:
+            warm()
 
     def applied(self, timeout_s: float = 1.0) -> bool:
         """Wait until the running loop has applied every request posted before this call (one tick).

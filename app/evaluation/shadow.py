@@ -203,6 +203,11 @@ class TimedController:
     def reset(self) -> None:
         self.inner.reset()
 
+    def warm(self) -> None:
+        warm = getattr(self.inner, "warm", None)
+        if warm is not None:
+            warm()
+
     def step(self, observation: Any) -> Command:
         start = time.perf_counter()
         command: Command = self.inner.step(observation)
