@@ -89,7 +89,9 @@ def test_the_plot_socket_sends_layout_windows_and_playhead_and_takes_seeks(
         assert set(window["series"]) >= {"r1", "offset"}
         ws.send(json.dumps({"type": "seek", "t": 5.0}))
         assert wait_until(lambda: ui.player.row == 250, 3.0)
-        assert _receive(ws, "playhead")["t"] == pytest.approx(5.0)
+        # a playhead sent before the seek (on opening) may still be on its way: read up to this one
+        while (playhead := _receive(ws, "playhead"))["t"] != pytest.approx(5.0):
+            assert playhead["t"] == pytest.approx(0.0), playhead
         for bad, problem in (
             ("not json", "JSON object"),
             (json.dumps({"type": "view", "t0": 3}), "view needs"),
