@@ -148,7 +148,11 @@ def cmd_live(args: argparse.Namespace) -> int:
     address = core_address(config.sessions)
     process = None
     if core_running(address):
-        print(f"attaching to the chair's core already running for {config.sessions}", file=sys.stderr)
+        print(
+            f"attaching to the chair's core already running for {config.sessions} (its radios, base and "
+            "options stay as they were started)",
+            file=sys.stderr,
+        )
     else:
         try:
             process = spawn_core(config, record=args.record)
@@ -158,7 +162,13 @@ def cmd_live(args: argparse.Namespace) -> int:
             raise
     client = CoreClient(address, process=process)
     client.wait_for_status()
-    if process is None and args.record is not None:
+    if process is None and args.policy is not None:
+        try:
+            client.load_policy(args.policy)
+        except (ValueError, RuntimeError) as exc:
+            client.close()
+            raise BadInputError(f"--policy {args.policy}: {exc}") from None
+    if process is None and args.record is not None and not client.recording.recording:
         client.recording.start(args.record)
     ui = LiveUI(client, UiConfig(host=args.host, port=args.port, token=args.token))
     try:
