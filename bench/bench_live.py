@@ -157,6 +157,7 @@ def chair(
     scenario: str = "random",
     duration_s: float = 3600,
     writer_process: bool = False,
+    warm_policy: bool = True,
 ) -> Iterator[tuple[CoreClient, LiveUI | None]]:
     """A core process and, with ``ui``, the viser UI in this process attached to it."""
     config = LiveConfig(
@@ -166,6 +167,7 @@ def chair(
         policy=policy,
         duration_s=duration_s,
         writer_process=writer_process,
+        warm_policy=warm_policy,
     )
     process = spawn_core(config)
     client = CoreClient(core_address(sessions), process=process)
@@ -248,9 +250,12 @@ def _lateness(
     retrain_on: Path | None = None,
     hog: int = 0,
     writer_process: bool = False,
+    warm_policy: bool = True,
 ) -> dict[str, float]:
     row = sessions / f"row-{time.monotonic_ns()}"
-    with chair(row, ui=browser is not None, policy=policy, writer_process=writer_process) as (client, ui):
+    with chair(
+        row, ui=browser is not None, policy=policy, writer_process=writer_process, warm_policy=warm_policy
+    ) as (client, ui):
         page = None
         if policy is not None:
             client.request_mode(Mode.SHADOW)

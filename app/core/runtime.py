@@ -127,6 +127,9 @@ class LiveConfig:
     shadow gets a small disturbance before the safety layer (:mod:`app.core.practice`)."""
     practice_disturbance: DisturbanceConfig = field(default_factory=DisturbanceConfig)
     """Its size and pace (the simulator's DART defaults); seeded from ``seed``."""
+    warm_policy: bool = True
+    """Warm the policy's code path just before each deadline (``ControlLoop.warm``; a step of CPU a
+    tick, spent while the loop waits)."""
     writer_process: bool = False
     """Record through a writer process (:mod:`recorder.writer_process`) instead of a writer thread of
     the core (``bench/bench_live.py`` measures both)."""
@@ -240,6 +243,8 @@ class LiveRuntime:
                 config.practice_disturbance, stream_rng(config.seed, Stream.PRACTICE)
             ),
         )
+        if not config.warm_policy and hasattr(self.loop.clock, "before_deadline"):
+            self.loop.clock.before_deadline = None
         if config.practice:
             self.loop.request_practice(True)  # on from the first tick, with its event
         self.practice_requested = config.practice
