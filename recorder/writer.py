@@ -228,19 +228,14 @@ class SessionWriter:
         self._check_usable()
         self._check_stamp(tick.stamp_ns, tick.index)
         self._ticks_queued += 1
-        self._queue.put(tick)
+        self._submit(tick)
 
     def write_encoded(self, tick: EncodedTick) -> None:
         """Queue a tick serialized elsewhere (same rules as :meth:`write`)."""
         self._check_usable()
         self._check_stamp(tick.stamp_ns, tick.index)
         self._ticks_queued += 1
-        if self._background:
-            self._queue.put(tick)
-        else:
-            self._write_encoded(tick)
-            self._dirty = True
-            self.flush_if_due()
+        self._submit(tick)
 
     def flush_if_due(self) -> None:
         """Without a writer thread: close and flush the open chunk once ``flush_interval_s`` passed."""
@@ -270,12 +265,19 @@ class SessionWriter:
         self._check_usable()
         self._submit(_MetadataJob(name, check_record(name, data)))
 
-    def _submit(self, job: _MetadataJob | _AttachmentJob) -> None:
+    def _submit(self, job: Tick | EncodedTick | _MetadataJob | _AttachmentJob) -> None:
+        """To the writer thread's queue; without one (``background=False``), written at once."""
         if self._background:
             self._queue.put(job)
+            return
+        if isinstance(job, Tick):
+            self._write_tick(job)
+        elif isinstance(job, EncodedTick):
+            self._write_encoded(job)
         else:
             self._write_job(job)
-            self._dirty = True
+        self._dirty = True
+        self.flush_if_due()
 
     def add_attachment(
         self,

@@ -6,11 +6,9 @@ as a browser would; the test watches the core's ticks through the core's own sha
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -21,7 +19,7 @@ from pathlib import Path
 import pytest
 
 from app.core import messages as m
-from app.core.process import core_address, core_running, spawn_core
+from app.core.process import ask_core, core_address, core_running, spawn_core
 from app.core.runtime import LiveConfig
 from app.core.tick_ring import TickRingReader
 from recorder.model import Mode, Tick, TickFlag
@@ -68,13 +66,7 @@ def stop_core(sessions: Path) -> None:
     address = core_address(sessions)
     if not core_running(address):
         return
-    with socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET) as conn:
-        conn.settimeout(30.0)
-        conn.connect(address)
-        conn.send(m.encode(m.Shutdown(id=1)))
-        with contextlib.suppress(OSError):
-            while (payload := conn.recv(m.MAX_MESSAGE_BYTES)) and not isinstance(m.decode(payload), m.Reply):
-                pass
+    ask_core(address, m.Shutdown(id=1), timeout_s=30.0)
     assert wait_until(lambda: not core_running(address), 10.0)
 
 
@@ -92,14 +84,9 @@ class Observer:
 
     def ask(self, message: m.Message) -> m.Reply:
         """One request on a connection of its own (closed after: the core hears no UI from it)."""
-        with socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET) as conn:
-            conn.settimeout(10.0)
-            conn.connect(self.address)
-            conn.send(m.encode(message))
-            while True:
-                reply = m.decode(conn.recv(m.MAX_MESSAGE_BYTES))
-                if isinstance(reply, m.Reply):
-                    return reply
+        reply = ask_core(self.address, message, timeout_s=10.0)
+        assert reply is not None, f"no reply to {message}"
+        return reply
 
     def until(self, predicate: object, timeout_s: float) -> Tick | None:
         """The first new tick for which ``predicate(tick)`` holds (``None`` within ``timeout_s``)."""

@@ -142,3 +142,13 @@ def _alive(pid: int) -> bool:
     except ProcessLookupError:
         return False
     return Path(f"/proc/{pid}/stat").exists() and Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
+
+
+def test_without_a_thread_the_writer_writes_ticks_at_once(tmp_path: Path) -> None:
+    ticks = list(synthetic_ticks(200, seed=4))
+    writer = SessionWriter(tmp_path / "inline.mcap", {"session_name": "inline"}, background=False)
+    for tick in ticks:
+        writer.write(tick)
+    assert writer.queue_depth == 0 and writer.ticks_written == 200
+    assert writer.close().ticks == 200
+    assert len(read_session(tmp_path / "inline.mcap")) == 200

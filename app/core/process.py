@@ -67,20 +67,31 @@ def core_running(address: str) -> bool:
         probe.close()
 
 
-def core_pid(address: str) -> int | None:
-    """The process id of the core serving ``address`` (``None``: none answers)."""
+def ask_core(address: str, message: m.Message, timeout_s: float = 2.0) -> m.Reply | None:
+    """One request on a connection of its own, closed after (``None``: no core answered)."""
     with socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET) as conn:
-        conn.settimeout(2.0)
+        conn.settimeout(timeout_s)
         try:
             conn.connect(address)
-            conn.send(m.encode(m.Hello(id=1, client="probe")))
+            conn.send(m.encode(message))
             while payload := conn.recv(m.MAX_MESSAGE_BYTES):
                 reply = m.decode(payload)
                 if isinstance(reply, m.Reply):
-                    return int(reply.value["pid"]) if reply.ok else None
-        except (OSError, m.MessageError, KeyError, ValueError):
+                    return reply
+        except (OSError, m.MessageError):
             return None
     return None
+
+
+def core_pid(address: str) -> int | None:
+    """The process id of the core serving ``address`` (``None``: none answers)."""
+    reply = ask_core(address, m.Hello(id=1, client="probe"))
+    if reply is None or not reply.ok:
+        return None
+    try:
+        return int(reply.value["pid"])
+    except (KeyError, TypeError, ValueError):
+        return None
 
 
 class CoreStartError(RuntimeError):
@@ -228,6 +239,7 @@ if __name__ == "__main__":
 
 __all__ = [
     "CoreStartError",
+    "ask_core",
     "core_address",
     "core_pid",
     "core_running",

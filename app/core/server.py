@@ -255,7 +255,7 @@ def core_status(runtime: LiveRuntime, ui_lost: int = 0) -> m.Status:
         mode=runtime.mode.name.lower(),
         estopped=runtime.estopped,
         takeover=runtime.takeover,
-        practice_enabled=runtime.loop.practice.enabled,
+        practice_enabled=practice.enabled,
         practice=practice.describe(),
         practice_drift=[
             practice.config.speed_std_mps,

@@ -71,6 +71,11 @@ class HeldCommand:
     seq: int
     driver: str
 
+    def as_input(self, now_s: float, monotonic_now: float) -> HumanInput:
+        """This command for the loop: its receipt time converted to the loop clock's ``now_s``."""
+        age = max(0.0, monotonic_now - self.received_mono)
+        return HumanInput(Command(self.v, self.omega), now_s - age, f"browser:{self.driver}")
+
 
 class RemoteOperator:
     """The :class:`~app.core.ports.HumanSource` of the browsers: the held command a hub reported."""
@@ -89,10 +94,7 @@ class RemoteOperator:
 
     def latest(self, now_s: float, observation: Observation) -> HumanInput | None:
         held = self._held
-        if held is None:
-            return None
-        age = max(0.0, self._monotonic() - held.received_mono)
-        return HumanInput(Command(held.v, held.omega), now_s - age, f"browser:{held.driver}")
+        return held.as_input(now_s, self._monotonic()) if held is not None else None
 
 
 class TeleopHub:
@@ -220,8 +222,7 @@ class TeleopHub:
             driver = self._clients.get(self._driver) if self._driver is not None else None
         if latest is None or driver is None:
             return None
-        age = max(0.0, self._monotonic() - latest.received_mono)
-        return HumanInput(Command(latest.v, latest.omega), now_s - age, f"browser:{driver.name}")
+        return latest.as_input(now_s, self._monotonic())
 
     def last_seq(self) -> int | None:
         """The sequence number of the command now held (``None``: none held)."""
