@@ -35,9 +35,8 @@ from recorder.model import Command, GroundTruth, Mode, Observation, Pose2D, Tick
 
 MAGIC = b"FMRING01"
 _HEADER = struct.Struct("<8sIIqqd")
-"""magic, capacity, slot size, write count, writer pid, wall time of the last write."""
+"""magic, capacity, slot size, write count, writer pid, wall time the ring was created."""
 _COUNT_OFFSET = 16
-_BEAT_OFFSET = 32
 _RADIO = "ddBBdq"
 _PAYLOAD = struct.Struct("<qqBIdd" + _RADIO + _RADIO + "Bdd" + "Bdd" + "dd" + "Bdddddd")
 _INDEX = struct.Struct("<q")
@@ -128,7 +127,6 @@ class TickRingWriter:
         _INDEX.pack_into(buf, offset + SLOT_BYTES - _INDEX.size, n)
         self._count = n + 1
         struct.pack_into("<q", buf, _COUNT_OFFSET, n + 1)
-        struct.pack_into("<d", buf, _BEAT_OFFSET, time.time())
 
     def close(self, unlink: bool = True) -> None:
         self._map.close()
@@ -147,12 +145,11 @@ class TickRingReader:
         self.path = Path(path)
         with open(self.path, "rb") as f:
             self._map = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
-        magic, capacity, slot, count, pid, _ = _HEADER.unpack_from(self._map, 0)
+        magic, capacity, slot, count, _, _ = _HEADER.unpack_from(self._map, 0)
         if magic != MAGIC or slot != SLOT_BYTES:
             self._map.close()
             raise RingFormatError(f"{self.path} is not a followme tick ring of this version")
         self.capacity: int = capacity
-        self.writer_pid: int = pid
         self.next = count
         """The next tick number to read (a new reader starts at the newest)."""
         self.missed = 0
@@ -161,11 +158,6 @@ class TickRingReader:
     @property
     def written(self) -> int:
         return int(struct.unpack_from("<q", self._map, _COUNT_OFFSET)[0])
-
-    @property
-    def last_write_wall(self) -> float:
-        """``time.time()`` of the core's last tick (stops advancing when the core stops)."""
-        return float(struct.unpack_from("<d", self._map, _BEAT_OFFSET)[0])
 
     def history(self, ticks: int) -> list[Tick]:
         """Up to ``ticks`` of the newest ticks (what a UI shows when it attaches), oldest first."""

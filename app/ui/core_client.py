@@ -61,11 +61,6 @@ class CoreRecording:
         return self._client.status.recording is not None
 
     @property
-    def current_path(self) -> Path | None:
-        rec = self._client.status.recording
-        return Path(rec["path"]) if rec is not None else None
-
-    @property
     def elapsed_s(self) -> float:
         rec = self._client.status.recording
         return float(rec["elapsed_s"]) if rec is not None else 0.0
@@ -307,10 +302,6 @@ class CoreClient:
         return self.status.practice_enabled
 
     @property
-    def practice_text(self) -> str:
-        return self.status.practice
-
-    @property
     def has_policy(self) -> bool:
         return self.status.has_policy
 
@@ -342,9 +333,6 @@ class CoreClient:
     def shadow_metrics(self) -> ShadowMetrics | None:
         data = self.status.shadow
         return ShadowMetrics.from_dict(data) if data is not None else None
-
-    def lateness_ms(self) -> dict[str, float]:
-        return dict(self.status.loop.get("lateness_ms", {}))
 
     # -- actions ---------------------------------------------------------------------------------------
 
