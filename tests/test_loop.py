@@ -278,6 +278,26 @@ def test_the_real_time_clock_calls_its_hook_just_before_each_deadline():
         assert 0 < started - called < WARM_LEAD_S + 0.003  # before the tick, about the lead ahead
 
 
+def test_a_hook_that_warmed_is_called_again_and_the_clock_spins_to_the_deadline():
+    from app.core.clock import SPIN_LEAD_S, WARM_LEAD_S
+
+    clock = RealTimeClock(period_s=0.01)
+    calls: list[float] = []
+
+    def warmed() -> bool:
+        calls.append(time.perf_counter())
+        return True
+
+    clock.before_deadline = warmed
+    clock.tick()
+    ticks = [clock.tick() for _ in range(5)]
+    assert len(calls) == 10
+    for first, second in zip(calls[::2], calls[1::2], strict=True):
+        assert 0.001 < second - first < WARM_LEAD_S  # the second call comes about SPIN_LEAD_S ahead
+    assert all(t.lateness_s >= 0 for t in ticks)  # the spin never starts a tick early
+    assert SPIN_LEAD_S < WARM_LEAD_S
+
+
 def test_a_failing_hook_is_dropped_and_the_ticks_go_on():
     clock = RealTimeClock(period_s=0.01)
 
@@ -305,4 +325,4 @@ def test_the_loop_warms_the_controller_of_its_mode():
         mode=Mode.SHADOW,
     )
     loop.run(max_ticks=4)
-    assert warmed == ["policy"] * 3  # before each deadline but the first tick's
+    assert warmed == ["policy"] * 6  # twice before each deadline but the first tick's

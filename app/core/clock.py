@@ -20,7 +20,11 @@ from recorder.model import TICK_PERIOD_S
 log = logging.getLogger(__name__)
 
 WARM_LEAD_S = 0.002
-"""How long before a deadline the real-time clock calls its ``before_deadline`` hook."""
+"""How long before a deadline the real-time clock first calls its ``before_deadline`` hook."""
+
+SPIN_LEAD_S = 0.0004
+"""When the hook warmed something: how long before the deadline it is called again, after which the
+clock spins to the deadline instead of sleeping (a sleep would let the caches go cold again)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -69,17 +73,33 @@ class RealTimeClock:
 
     ``before_deadline``, when set, is called :data:`WARM_LEAD_S` before each deadline, while the loop
     would otherwise sleep: the loop warms its controller's code path there (see
-    :meth:`app.core.loop.ControlLoop.warm`), so that the tick itself does not start cold.
+    :meth:`app.core.loop.ControlLoop.warm`), so that the tick itself does not start cold. When the
+    hook says it warmed something (it returns ``True``), the clock calls it once more
+    :data:`SPIN_LEAD_S` before the deadline and then spins to the deadline: measured on this VM
+    (``docs/benchmarks.md``), a sleep of even 2 ms between the warm-up and the step lost a good part
+    of its effect. The spin costs about 2 % of a core, only while a policy runs.
     """
 
     def __init__(self, period_s: float = TICK_PERIOD_S) -> None:
         if not period_s > 0:
             raise ValueError(f"period must be > 0 s, got {period_s}")
         self.period_s = period_s
-        self.before_deadline: Callable[[], None] | None = None
+        self.before_deadline: Callable[[], object] | None = None
         self._start: float | None = None
         self._epoch_ns = 0
         self._index = -1
+
+    def _warm(self) -> bool:
+        """Call the hook; whether it warmed anything. A failing hook is dropped."""
+        hook = self.before_deadline
+        if hook is None:
+            return False
+        try:
+            return bool(hook())
+        except Exception:  # a warm-up is an optimisation: it must never cost a tick
+            log.exception("before_deadline hook failed; dropped")
+            self.before_deadline = None
+            return False
 
     def tick(self) -> TickTime:
         if self._start is None:
@@ -90,14 +110,15 @@ class RealTimeClock:
         self._index += 1
         deadline = self._start + self._index * self.period_s
         remaining = deadline - time.perf_counter()
-        hook = self.before_deadline
-        if hook is not None and remaining > WARM_LEAD_S:
+        if self.before_deadline is not None and remaining > WARM_LEAD_S:
             time.sleep(remaining - WARM_LEAD_S)
-            try:
-                hook()
-            except Exception:  # a warm-up is an optimisation: it must never cost a tick
-                log.exception("before_deadline hook failed; dropped")
-                self.before_deadline = None
+            if self._warm():
+                remaining = deadline - time.perf_counter()
+                if remaining > SPIN_LEAD_S:
+                    time.sleep(remaining - SPIN_LEAD_S)
+                    self._warm()
+                while time.perf_counter() < deadline:
+                    pass
             remaining = deadline - time.perf_counter()
         if remaining > 0:
             time.sleep(remaining)

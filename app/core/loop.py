@@ -219,18 +219,21 @@ class ControlLoop:
         if wait:
             done.wait(timeout_s)
 
-    def warm(self) -> None:
+    def warm(self) -> bool:
         """Just before a deadline (the real-time clock calls it): let the mode's controller warm up.
 
         A controller with a ``warm()`` method (a learned policy) runs its code path on scratch state
         there, so that its step on the tick finds the CPU's caches warm: measured on this project's
         VM, an LSTM step after 20 ms of sleep took 255 µs at the median, and 79 µs right after a step
-        of a twin on other arrays. Called on the loop's own thread, between two ticks.
+        of a twin on other arrays. Called on the loop's own thread, between two ticks. Whether a
+        controller was warmed (the clock then spins to the deadline rather than sleep).
         """
         controller = self._controller_for(self.arbiter.mode)
         warm = getattr(controller, "warm", None)
-        if warm is not None:
-            warm()
+        if warm is None:
+            return False
+        warm()
+        return True
 
     def applied(self, timeout_s: float = 1.0) -> bool:
         """Wait until the running loop has applied every request posted before this call (one tick).
