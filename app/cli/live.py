@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 from pathlib import Path
 from typing import Any
@@ -178,8 +179,15 @@ def cmd_live(args: argparse.Namespace) -> int:
             client.shutdown()
         client.close()
         raise BadInputError(f"cannot serve on {args.host}:{args.port}: {exc.strerror or exc}") from None
-    print(f"followme UI: {ui.url}", file=say, flush=True)
-    print(f"teleop page (phone): {ui.gateway.url('/teleop.html')}", file=say, flush=True)
+    from app.ui.addresses import address_lines
+    from app.ui.qr import QrCode, wants_color
+
+    for line in address_lines(ui.addresses):
+        print(line, file=say, flush=True)
+    phone = ui.addresses[0]
+    if phone.where != "loopback":  # a phone cannot open this machine's 127.0.0.1
+        print(f"scan to open the teleop page on a phone: {phone.teleop}", file=say)
+        print("\n".join(QrCode.of(phone.teleop).terminal_lines(color=wants_color(say))), file=say, flush=True)
     if ui.token:
         print("anyone with this address can drive: share it only with the operators", file=sys.stderr)
     try:
@@ -188,7 +196,14 @@ def cmd_live(args: argparse.Namespace) -> int:
         ui.close()
         summary: dict[str, Any] = {"error": client.lost} if client.lost else client.shutdown()
         client.close()
-    summary = {"url": ui.url, "core_pid": client.pid, **summary}
+    addresses = [dataclasses.asdict(a) for a in ui.addresses]
+    summary = {
+        "url": ui.url,
+        "addresses": addresses,
+        "phone_qr": phone.teleop,
+        "core_pid": client.pid,
+        **summary,
+    }
     for session in summary.get("sessions", []):
         print(f"saved {session['path']}", file=sys.stderr)
     lateness: dict[str, float] = summary.get("lateness_ms", {})

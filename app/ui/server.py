@@ -16,16 +16,17 @@ browser).
 
 from __future__ import annotations
 
-import ipaddress
 import logging
 import secrets
 import threading
 from dataclasses import dataclass
 from typing import Any
 
+from app.ui.addresses import ServedAddress, is_loopback, served_addresses
 from app.ui.controls import ControlsPanel
 from app.ui.core_client import CoreClient
 from app.ui.gateway import Gateway
+from app.ui.phone import PhonePanel
 from app.ui.plots import PlotsPanel
 from app.ui.recording import RecordingPanel
 from app.ui.retrain import RetrainPanel
@@ -43,15 +44,6 @@ TELEOP_FRAME = (
     '<iframe src="/teleop-frame" title="teleop" allow="gamepad *" '
     'style="width:100%;height:470px;border:0;border-radius:6px"></iframe>'
 )
-
-
-def is_loopback(host: str) -> bool:
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
 
 
 def resolve_token(host: str, token: str | None) -> str | None:
@@ -93,6 +85,7 @@ class LiveUI:
         self.controls = ControlsPanel(server, runtime)
         with server.gui.add_folder("Teleop"):
             server.gui.add_html(TELEOP_FRAME)
+        self.phone = PhonePanel(server, open_=not is_loopback(self.config.host))
         self.status = StatusPanel(server, runtime, self.state)
         self.shadow = ShadowPanel(server, runtime)
         self.retraining = RetrainManager(runtime, runtime.config.policies)
@@ -111,6 +104,8 @@ class LiveUI:
             port=self.config.port,
             token=self.token,
         )
+        self.addresses: list[ServedAddress] = []
+        """Where browsers reach this UI, the best first (known once :meth:`start` has bound the port)."""
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.frames = 0
@@ -138,6 +133,8 @@ class LiveUI:
 
     def start(self) -> None:
         self.gateway.start()
+        self.addresses = served_addresses(self.config.host, self.gateway.port, self.token)
+        self.phone.show(self.addresses[0])
         self._thread = threading.Thread(target=self._run, name="followme-ui", daemon=True)
         self._thread.start()
 
