@@ -178,6 +178,10 @@ class TickEncoder:
         out.append((TICK_TOPIC, self._tick.pack(sec, nanosec, tick)))
         return out
 
+    def encode_event(self, event: Event, stamp_ns: int) -> bytes:
+        """One event as its ``/followme/events`` message, stamped ``stamp_ns``."""
+        return self._encode_event(event, *split_stamp(stamp_ns))
+
     def _encode_event(self, event: Event, sec: int, nanosec: int) -> bytes:
         msg = self._event
         msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec

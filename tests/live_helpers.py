@@ -11,6 +11,7 @@ from pathlib import Path
 from app.core.process import core_address, spawn_core
 from app.core.runtime import LiveConfig
 from app.ui.core_client import CoreClient
+from app.ui.foxglove_bridge import FoxgloveEndpoint
 from app.ui.server import LiveUI, UiConfig
 
 
@@ -23,6 +24,7 @@ def live_chair(
     operator: str = "browser",
     scenario: str = "line",
     policy: Path | None = None,
+    foxglove: FoxgloveEndpoint | None = None,
 ) -> Iterator[LiveUI]:
     """Start a simulated chair's core and its UI on a free port of ``host``; stop everything after."""
     config = LiveConfig(
@@ -32,7 +34,7 @@ def live_chair(
     try:
         client = CoreClient(core_address(sessions), process=process)
         client.wait_for_status()
-        ui = LiveUI(client, UiConfig(host=host, port=0, token=token))
+        ui = LiveUI(client, UiConfig(host=host, port=0, token=token, foxglove=foxglove))
         ui.start()
         try:
             yield ui

@@ -21,6 +21,15 @@ from app.cli.common import (
 )
 
 
+def _foxglove_endpoint(text: str) -> Any:
+    from app.ui.foxglove_bridge import FoxgloveEndpoint
+
+    try:
+        return FoxgloveEndpoint.parse(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc).removeprefix(f"--foxglove {text!r}: ")) from None
+
+
 def _common(p: argparse.ArgumentParser) -> None:
     add_serve_arguments(p)
     p.add_argument(
@@ -60,6 +69,14 @@ def _common(p: argparse.ArgumentParser) -> None:
         default=None,
         metavar="NAME",
         help="start recording at launch (named NAME, else session-<time>)",
+    )
+    p.add_argument(
+        "--foxglove",
+        type=_foxglove_endpoint,
+        default=None,
+        metavar="[HOST:]PORT",
+        help="also serve a live Foxglove view (WebSocket; 127.0.0.1 unless HOST says otherwise; off "
+        "loopback only with the access token, as the UI)",
     )
     p.add_argument(
         "--duration",
@@ -126,6 +143,7 @@ def cmd_live(args: argparse.Namespace) -> int:
     from app.core.process import CoreStartError, core_address, core_running, spawn_core
     from app.core.runtime import LiveConfig
     from app.ui.core_client import CoreClient
+    from app.ui.foxglove_bridge import FoxgloveServeError
     from app.ui.server import LiveUI, UiConfig
 
     hardware = getattr(args, "config", None)
@@ -171,9 +189,14 @@ def cmd_live(args: argparse.Namespace) -> int:
             raise BadInputError(f"--policy {args.policy}: {exc}") from None
     if process is None and args.record is not None and not client.recording.recording:
         client.recording.start(args.record)
-    ui = LiveUI(client, UiConfig(host=args.host, port=args.port, token=args.token))
+    ui = LiveUI(client, UiConfig(host=args.host, port=args.port, token=args.token, foxglove=args.foxglove))
     try:
         ui.start()
+    except FoxgloveServeError as exc:
+        if process is not None:
+            client.shutdown()
+        client.close()
+        raise BadInputError(str(exc)) from None
     except OSError as exc:
         if process is not None:
             client.shutdown()
@@ -188,6 +211,8 @@ def cmd_live(args: argparse.Namespace) -> int:
     if phone.where != "loopback":  # a phone cannot open this machine's 127.0.0.1
         print(f"scan to open the teleop page on a phone: {phone.teleop}", file=say)
         print("\n".join(QrCode.of(phone.teleop).terminal_lines(color=wants_color(say))), file=say, flush=True)
+    if ui.foxglove is not None:
+        print(f"Foxglove (open connection, Foxglove WebSocket): {ui.foxglove.url()}", file=say, flush=True)
     if ui.token:
         print("anyone with this address can drive: share it only with the operators", file=sys.stderr)
     try:
@@ -202,6 +227,7 @@ def cmd_live(args: argparse.Namespace) -> int:
         "addresses": addresses,
         "phone_qr": phone.teleop,
         "core_pid": client.pid,
+        **({"foxglove": ui.foxglove.url()} if ui.foxglove is not None else {}),
         **summary,
     }
     for session in summary.get("sessions", []):

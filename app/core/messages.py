@@ -190,6 +190,8 @@ class Status(Message):
     """The serial devices' health, one line each."""
     ui_lost: int = 0
     """How often the core stopped a controller because no UI was heard."""
+    events: list[dict[str, Any]] = field(default_factory=list)
+    """The events of the ticks since the previous status: ``{"stamp_ns", "kind", "detail"}``."""
     wants_reply: ClassVar[bool] = False
 
 

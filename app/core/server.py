@@ -23,15 +23,47 @@ import select
 import socket
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
 from app.core import messages as m
 from app.core.runtime import LiveRuntime, live_config_to_dict
 from app.core.teleop import HeldCommand
-from recorder.model import Mode
+from recorder.model import Mode, Tick
+
+EVENT_BACKLOG = 1000
+"""Events kept for the next status push at most (a burst past it drops the oldest)."""
+
+
+class EventTap:
+    """A loop sink that keeps the ticks' events for the next status push.
+
+    The tick ring carries no events (variable text, rare), so they cross to the UI in the status
+    message: the UI's viewers (the Foxglove server) then stream them as a session records them. On the
+    loop thread it costs one truth test of the tick's empty events tuple.
+    """
+
+    def __init__(self) -> None:
+        self._events: deque[dict[str, Any]] = deque(maxlen=EVENT_BACKLOG)
+        self._lock = threading.Lock()
+
+    def on_tick(self, tick: Tick) -> None:
+        if tick.events:
+            with self._lock:
+                self._events.extend(
+                    {"stamp_ns": e.stamp_ns or tick.stamp_ns, "kind": e.kind.value, "detail": e.detail}
+                    for e in tick.events
+                )
+
+    def drain(self) -> list[dict[str, Any]]:
+        with self._lock:
+            out = list(self._events)
+            self._events.clear()
+        return out
+
 
 log = logging.getLogger(__name__)
 
@@ -67,6 +99,8 @@ class CoreServer:
         self.started_wall = time.time()
         self.shutdown_request: tuple[socket.socket, int] | None = None
         """Who asked to shut down (and their request id), answered once the run is closed."""
+        self.events = EventTap()
+        runtime.loop.add_sink_now(self.events)
 
     # -- lifecycle -------------------------------------------------------------------------------------
 
@@ -148,7 +182,8 @@ class CoreServer:
             log.warning("no UI heard: e-stop latched")
 
     def broadcast(self) -> None:
-        status = self.status()
+        """Push the status to every UI, with the events of the ticks since the previous push."""
+        status = replace(self.status(), events=self.events.drain())
         with self._lock:
             clients = list(self._clients.values())
         for conn in clients:

@@ -25,6 +25,7 @@ import logging
 import socket
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -36,7 +37,10 @@ from app.core.teleop import HeldCommand, TeleopHub
 from app.core.tick_ring import TickRingReader
 from app.evaluation.shadow import ShadowMetrics
 from app.sim.geometry import RadioMount
-from recorder.model import Mode, Tick
+from recorder.model import Event, EventKind, Mode, Tick
+
+EventSink = Callable[[list[Event]], None]
+"""Called with the events of the ticks since the core's previous status (on the socket thread)."""
 
 log = logging.getLogger(__name__)
 
@@ -124,6 +128,7 @@ class CoreClient:
         self.lost: str = ""
         """Why the core is gone (empty while it runs)."""
         self._sinks: list[TickSink] = []
+        self._event_sinks: list[EventSink] = []
         self._sinks_lock = threading.Lock()
         self.last_tick: Tick | None = None
         threading.Thread(target=self._receive, name="followme-core-rx", daemon=True).start()
@@ -198,6 +203,8 @@ class CoreClient:
                 continue
             if isinstance(message, m.Status):
                 self.status = message
+                if message.events:
+                    self._deliver_events(message.events)
             elif isinstance(message, m.Reply):
                 with self._pending_lock:
                     waiting = self._pending.get(message.id)
@@ -284,6 +291,26 @@ class CoreClient:
     def add_sink(self, sink: TickSink) -> None:
         with self._sinks_lock:
             self._sinks.append(sink)
+
+    def add_event_sink(self, sink: EventSink) -> None:
+        """Hand the ticks' events to ``sink`` as the core's status pushes bring them (5 Hz)."""
+        with self._sinks_lock:
+            self._event_sinks.append(sink)
+
+    def _deliver_events(self, items: list[dict[str, Any]]) -> None:
+        events = []
+        for item in items:
+            try:
+                events.append(Event(EventKind(item["kind"]), str(item["detail"]), int(item["stamp_ns"])))
+            except (KeyError, TypeError, ValueError):
+                log.warning("bad event from the core: %r", item)
+        with self._sinks_lock:
+            sinks = list(self._event_sinks)
+        for sink in sinks:
+            try:
+                sink(events)
+            except Exception:  # a viewer's failure must not stop the UI's link to the core
+                log.exception("UI event sink %r failed", sink)
 
     @property
     def mode(self) -> Mode:

@@ -20,7 +20,7 @@ import logging
 import secrets
 import threading
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from app.ui.addresses import ServedAddress, is_loopback, served_addresses
 from app.ui.controls import ControlsPanel
@@ -37,6 +37,9 @@ from app.ui.state import LiveState
 from app.ui.status import StatusPanel, flag_names
 from app.ui.teleop_socket import TeleopSocket
 from recorder.model import TICK_PERIOD_S
+
+if TYPE_CHECKING:
+    from app.ui.foxglove_bridge import FoxgloveBridge, FoxgloveEndpoint
 
 log = logging.getLogger(__name__)
 
@@ -61,6 +64,8 @@ class UiConfig:
     """Required off the loopback interface (generated there when not given)."""
     scene_hz: float = 25.0
     """Scene updates per second (rounded to a whole number of loop ticks: 25 Hz = every 2nd tick)."""
+    foxglove: FoxgloveEndpoint | None = None
+    """Serve a live Foxglove view there too (``--foxglove``; :mod:`app.ui.foxglove_bridge`)."""
 
 
 class LiveUI:
@@ -97,6 +102,20 @@ class LiveUI:
         self.scene = ScenePanel(
             server, self.state, runtime.mounts, fresh_s=runtime.config.safety.uwb_max_age_s
         )
+        self.foxglove: FoxgloveBridge | None = None
+        if self.config.foxglove is not None:
+            from app.ui.foxglove_bridge import FoxgloveBridge
+
+            self.foxglove = FoxgloveBridge(
+                self.config.foxglove,
+                runtime.mounts,
+                self.state,
+                # the UI's token; a Foxglove server off loopback beside a loopback UI gets one of its own
+                token=self.token or resolve_token(self.config.foxglove.host, None),
+                fresh_s=runtime.config.safety.uwb_max_age_s,
+            )
+            runtime.add_sink(self.foxglove)  # after the state: it reads the chair's pose from it
+            runtime.add_event_sink(self.foxglove.on_events)
         self.gateway = Gateway(
             site=TeleopSocket(runtime.hub, self.teleop_state).site(),
             viser_port=server.get_port(),
@@ -132,7 +151,14 @@ class LiveUI:
         }
 
     def start(self) -> None:
-        self.gateway.start()
+        if self.foxglove is not None:
+            self.foxglove.start()
+        try:
+            self.gateway.start()
+        except OSError:
+            if self.foxglove is not None:
+                self.foxglove.close()
+            raise
         self.addresses = served_addresses(self.config.host, self.gateway.port, self.token)
         self.phone.show(self.addresses[0])
         self._thread = threading.Thread(target=self._run, name="followme-ui", daemon=True)
@@ -146,6 +172,8 @@ class LiveUI:
             self._thread.join(timeout=2.0)
         self.gateway.stop()
         self.viser.stop()
+        if self.foxglove is not None:
+            self.foxglove.close()
 
     def _run(self) -> None:
         # Phase-locked to the loop: a frame starts right after a tick, so its Python work (and the
