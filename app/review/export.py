@@ -3,7 +3,8 @@
 The CSV has one row per tick with every recorded quantity aligned on it (the same alignment the
 trainer reads), in SI units with angles in degrees, and a column saying whether a review label
 excludes the tick, so a spreadsheet or pandas sees exactly what training sees. Empty cells are
-quantities the tick lacks (no operator command, no ground truth).
+quantities the tick lacks (no operator command, no ground truth). The columns are
+:data:`app.review.columns.TICK_COLUMNS`, which the LeRobot export carries too.
 """
 
 from __future__ import annotations
@@ -16,71 +17,35 @@ from pathlib import Path
 
 import numpy as np
 
+from app.review.columns import COLUMN_NAMES, FLAG_BITS, TICK_COLUMNS, TickColumn, Values
 from app.review.session import PANELS, ReviewSession
 from recorder.arrays import SessionArrays
 from recorder.labels import SessionLabels
-from recorder.model import Mode, TickFlag
 
-CSV_COLUMNS = (
-    "t_s", "stamp_ns", "index", "mode", "flags", "intervention", "excluded",
-    "r1_m", "a1_deg", "r1_valid", "a1_valid", "age1_s",
-    "r2_m", "a2_deg", "r2_valid", "a2_valid", "age2_s",
-    "human_v", "human_omega", "human_age_s", "policy_v", "policy_omega", "applied_v", "applied_omega",
-    "leader_x", "leader_y", "chair_x", "chair_y", "chair_yaw_deg", "lateness_ms",
-)  # fmt: skip
+CSV_COLUMNS = COLUMN_NAMES
+"""The CSV's header: :data:`app.review.columns.TICK_COLUMNS`' names (the LeRobot export's too)."""
 
 
 def _flag_text(value: int) -> str:
-    return "|".join(f.name for f in TickFlag if f.value and value & f.value and f.name)
+    return "|".join(name for bit, name in FLAG_BITS.items() if value & bit)
 
 
-def _cells(values: np.ndarray, digits: int) -> list[str]:
-    return ["" if not math.isfinite(v) else f"{v:.{digits}f}" for v in values.tolist()]
+def _cells(column: TickColumn, values: Values) -> list[str]:
+    """One column as CSV cells: floats with the column's decimals (empty where absent), codes by name."""
+    if column.codes is not None:
+        return [column.codes.get(v, str(v)) for v in values.tolist()]
+    if column.bits is not None:
+        cache: dict[int, str] = {}
+        return [cache.setdefault(v, _flag_text(v)) for v in values.tolist()]
+    if column.digits is None:
+        return [str(int(v)) for v in values.tolist()]
+    digits = column.digits
+    return ["" if not math.isfinite(v) else f"{v:.{digits}f}" for v in values.astype(np.float64).tolist()]
 
 
 def ticks_csv(arrays: SessionArrays, labels: SessionLabels) -> bytes:
     """Every tick as a CSV row (see :data:`CSV_COLUMNS`), UTF-8 with a header line."""
-    modes = {m.value: m.name.lower() for m in Mode}
-    flag_cache: dict[int, str] = {}
-    flags = [flag_cache.setdefault(f, _flag_text(f)) for f in arrays.flags.tolist()]
-    excluded = labels.excluded_mask(arrays.stamp_ns)
-    truth = arrays.truth_valid[:, None]
-    leader = np.where(truth, arrays.leader_pose, np.nan)
-    chair = np.where(truth, arrays.chair_pose, np.nan)
-    human = np.where(arrays.human_valid[:, None], arrays.human, np.nan)
-    policy = np.where(arrays.controller_valid[:, None], arrays.controller, np.nan)
-    columns = [
-        _cells(arrays.t, 3),
-        [str(v) for v in arrays.stamp_ns.tolist()],
-        [str(v) for v in arrays.index.tolist()],
-        [modes.get(v, str(v)) for v in arrays.mode.tolist()],
-        flags,
-        [str(int(v)) for v in arrays.intervention.tolist()],
-        [str(int(v)) for v in excluded.tolist()],
-    ]
-    for radio in (0, 1):
-        columns += [
-            _cells(arrays.ranges[:, radio], 4),
-            _cells(np.degrees(arrays.aoas[:, radio]), 3),
-            [str(int(v)) for v in arrays.range_valid[:, radio].tolist()],
-            [str(int(v)) for v in arrays.aoa_valid[:, radio].tolist()],
-            _cells(arrays.uwb_age[:, radio], 4),
-        ]
-    columns += [
-        _cells(human[:, 0], 4),
-        _cells(human[:, 1], 4),
-        _cells(arrays.human_age, 4),
-        _cells(policy[:, 0], 4),
-        _cells(policy[:, 1], 4),
-        _cells(arrays.applied[:, 0], 4),
-        _cells(arrays.applied[:, 1], 4),
-        _cells(leader[:, 0], 4),
-        _cells(leader[:, 1], 4),
-        _cells(chair[:, 0], 4),
-        _cells(chair[:, 1], 4),
-        _cells(np.degrees(chair[:, 2]), 3),
-        _cells(arrays.lateness * 1e3, 3),
-    ]
+    columns = [_cells(column, column.values(arrays, labels)) for column in TICK_COLUMNS]
     out = io.StringIO()
     writer = csv.writer(out, lineterminator="\n")
     writer.writerow(CSV_COLUMNS)
