@@ -1,10 +1,11 @@
-"""Datasets out, each read back with the matching reader: LeRobot-style parquet with pyarrow, rosbag2
-with rosbags, CSV with the csv module."""
+"""Datasets out, each read back with the matching reader: LeRobot v3.0 parquet with pyarrow (LeRobot
+itself reads it in tests/test_lerobot_load.py), rosbag2 with rosbags, CSV with the csv module."""
 
 from __future__ import annotations
 
 import csv
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -36,36 +37,213 @@ def sessions(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
     return paths
 
 
+def _frames(root: Path) -> dict[str, list[Any]]:
+    """Every data file's frames, in LeRobot's order (its ``data/*/*.parquet`` glob, sorted)."""
+    import pyarrow as pa
+
+    files = sorted((root / "data").glob("*/*.parquet"))
+    return pa.concat_tables([pq.read_table(f) for f in files]).to_pydict()
+
+
+def _episodes(root: Path) -> list[dict[str, Any]]:
+    files = sorted((root / "meta" / "episodes").glob("*/*.parquet"))
+    return [row for f in files for row in pq.read_table(f).to_pylist()]
+
+
 def test_lerobot_dataset_reads_back_with_pyarrow(sessions: list[Path], tmp_path: Path) -> None:
     report = export(sessions, "lerobot", tmp_path / "ds")
-    info = json.loads((tmp_path / "ds" / "meta" / "info.json").read_text())
+    root = tmp_path / "ds"
+    info = json.loads((root / "meta" / "info.json").read_text())
     lengths = [len(read_session(p)) for p in sessions]
-    assert info["fps"] == 50 and info["total_episodes"] == 2 and info["total_frames"] == sum(lengths)
+    assert info["codebase_version"] == "v3.0" and info["fps"] == 50 and info["video_path"] is None
+    assert info["total_episodes"] == 2 and info["total_frames"] == sum(lengths) == report.frames
+    assert info["splits"] == {"train": "0:2"} and info["chunks_size"] == 1000
     assert info["features"]["observation.state"]["names"] == ["r1", "a1", "r2", "a2"]
-    episodes = [
-        json.loads(line) for line in (tmp_path / "ds" / "meta" / "episodes.jsonl").read_text().splitlines()
+    assert info["features"]["mode"]["codes"] == {
+        "0": "manual",
+        "1": "shadow",
+        "2": "autonomous",
+        "3": "baseline",
+    }
+    assert sorted(str(p.relative_to(root)) for p in root.rglob("*") if p.is_file()) == [
+        "data/chunk-000/file-000.parquet",  # both episodes in one data file
+        "meta/episodes/chunk-000/file-000.parquet",
+        "meta/info.json",
+        "meta/stats.json",
+        "meta/tasks.parquet",
     ]
-    assert [e["length"] for e in episodes] == lengths
-    first = pq.read_table(
-        tmp_path / "ds" / info["data_path"].format(episode_chunk=0, episode_index=0)
-    ).to_pydict()
-    second = pq.read_table(tmp_path / "ds" / "data" / "chunk-000" / "episode_000001.parquet").to_pydict()
+    tasks = pq.read_table(root / "meta" / "tasks.parquet")
+    assert tasks.to_pydict() == {"task_index": [0], "task": ["follow the walking leader"]}
+    assert json.loads(tasks.schema.metadata[b"pandas"])["index_columns"] == ["task"]  # pandas' index
+    episodes = _episodes(root)
+    assert [e["length"] for e in episodes] == lengths and episodes[1]["dataset_from_index"] == lengths[0]
+    assert [e["followme/source_file"] for e in episodes] == [str(p) for p in sessions]
+    assert episodes[0]["followme/excluded_ticks"] == 50 and episodes[0]["tasks"] == [
+        "follow the walking leader"
+    ]
+    frames = _frames(root)
+    assert set(frames) == set(info["features"])  # the columns are the features, no more
     arrays = read_session(sessions[0])
-    state = np.array(first["observation.state"])
-    valid = np.array(first["observation.state_valid"])
-    assert state.shape == (lengths[0], 4) and np.array(first["action"]).shape == (lengths[0], 2)
+    state = np.array(frames["observation.state"][: lengths[0]])
+    valid = np.array(frames["observation.state_valid"][: lengths[0]])
     row = int(np.flatnonzero(valid.all(axis=1))[50])
     assert state[row] == pytest.approx(
         [arrays.ranges[row, 0], arrays.aoas[row, 0], arrays.ranges[row, 1], arrays.aoas[row, 1]], abs=1e-5
     )
-    assert first["action"][row] == pytest.approx(arrays.human[row], abs=1e-6)  # the demonstrated command
-    assert first["episode_index"][0] == 0 and second["episode_index"][0] == 1
-    assert second["index"][0] == lengths[0]  # a global frame index across episodes
-    assert first["next.done"][-1] and not first["next.done"][0]
+    assert frames["action"][row] == pytest.approx(arrays.human[row], abs=1e-6)  # the demonstrated command
+    assert frames["episode_index"][lengths[0]] == 1 and frames["index"] == list(range(sum(lengths)))
+    assert frames["next.done"][lengths[0] - 1] and not frames["next.done"][0]
     # is_pair is the trainer's own rule, review labels included: the same pairs followme trains on.
-    assert sum(first["is_pair"]) == load_session(sessions[0], DatasetConfig()).report.pairs
-    assert not any(first["is_pair"][100:150])
-    assert report.frames == sum(lengths)
+    pairs = frames["is_pair"][: lengths[0]]
+    assert sum(pairs) == load_session(sessions[0], DatasetConfig()).report.pairs and not any(pairs[100:150])
+    stats = json.loads((root / "meta" / "stats.json").read_text())
+    assert set(stats["action"]) == {"min", "max", "mean", "std", "count", "q01", "q10", "q50", "q90", "q99"}
+    action = np.array(frames["action"], dtype=np.float64)
+    assert stats["action"]["mean"] == pytest.approx(action.mean(axis=0), abs=1e-6)  # pooled = direct
+    assert stats["action"]["std"] == pytest.approx(action.std(axis=0), abs=1e-6)
+    assert stats["action"]["count"] == [sum(lengths)] and stats["index"]["max"] == [sum(lengths) - 1]
+    policy = np.array(frames["policy_v"], dtype=np.float64)  # the expert drove: no policy ran
+    assert np.isnan(policy).all() and "policy_v" not in stats
+
+
+def test_the_lerobot_frames_carry_the_csv_columns(sessions: list[Path], tmp_path: Path) -> None:
+    """Item 4: every CSV column is a LeRobot feature of the same name and the same values (NaN where
+    the CSV has an empty cell; mode and flags as their integer codes)."""
+    from app.review.columns import MODE_CODES
+    from app.review.export import CSV_COLUMNS
+
+    export(sessions[:1], "lerobot", tmp_path / "ds")
+    export(sessions[:1], "csv", tmp_path / "csv")
+    frames = _frames(tmp_path / "ds")
+    with open(tmp_path / "csv" / "line.csv") as stream:
+        rows = list(csv.DictReader(stream))
+    assert tuple(rows[0]) == CSV_COLUMNS and set(CSV_COLUMNS) <= set(frames)
+    assert "index" not in CSV_COLUMNS and [int(r["tick_index"]) for r in rows] == frames["tick_index"]
+    names = {v: k for k, v in MODE_CODES.items()}
+    for name in CSV_COLUMNS:
+        cells = [r[name] for r in rows]
+        stored = frames[name]
+        if name == "mode":
+            assert [names[c] for c in cells] == stored
+        elif name == "flags":
+            assert all((c == "") == (v == 0) for c, v in zip(cells, stored, strict=True))
+        elif name in ("stamp_ns", "tick_index"):
+            assert [int(c) for c in cells] == stored
+        else:
+            expected = [math.nan if c == "" else float(c) for c in cells]
+            assert np.array(stored, dtype=np.float64) == pytest.approx(expected, abs=1e-3, nan_ok=True), name
+
+
+def test_the_session_format_documents_every_column() -> None:
+    """docs/session-format.md's column table is the one definition, row for row."""
+    from app.review.columns import TICK_COLUMNS
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "session-format.md").read_text()
+    table = text.split("<!-- tick-columns -->")[1]
+    rows = [
+        [cell.strip().strip("`") for cell in line.strip().strip("|").split("|")]
+        for line in table.splitlines()
+        if line.startswith("| `")
+    ]
+    documented = [tuple(r[:5]) for r in rows]
+    assert documented == [(c.name, c.unit, c.dtype, c.topic, c.field) for c in TICK_COLUMNS]
+
+
+def _snapshot(root: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def test_append_continues_the_dataset_and_skips_what_it_holds(sessions: list[Path], tmp_path: Path) -> None:
+    root = tmp_path / "ds"
+    export(sessions[:1], "lerobot", root)
+    copy = tmp_path / "copy.mcap"
+    copy.write_bytes(sessions[0].read_bytes())
+    done = followme(
+        "export", str(sessions[1]), str(copy), "--format", "lerobot", "--out", str(root), "--append", "--json"
+    )
+    assert done.returncode == 0, done.stderr
+    payload = one_json_object(done.stdout)
+    assert payload["sessions"] == 1 and payload["total_episodes"] == 2
+    assert payload["skipped"] == [{"session": str(copy), "reason": "already in the dataset (the same file)"}]
+    lengths = [len(read_session(p)) for p in sessions]
+    info = json.loads((root / "meta" / "info.json").read_text())
+    assert info["total_episodes"] == 2 and info["total_frames"] == sum(lengths)
+    assert (root / "data" / "chunk-000" / "file-001.parquet").is_file()  # a new data file, as LeRobot resumes
+    episodes = _episodes(root)
+    assert [(e["meta/episodes/file_index"], e["data/file_index"]) for e in episodes] == [(0, 0), (1, 1)]
+    frames = _frames(root)
+    assert frames["index"] == list(range(sum(lengths))) and frames["episode_index"][-1] == 1
+    stats = json.loads((root / "meta" / "stats.json").read_text())
+    action = np.array(frames["action"], dtype=np.float64)  # re-aggregated over both episodes
+    assert stats["action"]["mean"] == pytest.approx(action.mean(axis=0), abs=1e-6)
+    before = _snapshot(root)
+    again = followme("export", str(sessions[1]), "--format", "lerobot", "--out", str(root), "--append")
+    assert again.returncode == 0 and "skipped" in again.stdout and _snapshot(root) == before
+
+
+def test_append_refuses_what_is_not_its_dataset_and_a_failure_changes_nothing(
+    sessions: list[Path], tmp_path: Path
+) -> None:
+    root = tmp_path / "ds"
+    export(sessions[:1], "lerobot", root)
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "notes.txt").write_text("x")
+    info = json.loads((root / "meta" / "info.json").read_text())
+    other_version = tmp_path / "v21"
+    (other_version / "meta").mkdir(parents=True)
+    (other_version / "meta" / "info.json").write_text(json.dumps({**info, "codebase_version": "v2.1"}))
+    features = tmp_path / "features"
+    (features / "meta").mkdir(parents=True)
+    del info["features"]["lateness_ms"]
+    (features / "meta" / "info.json").write_text(json.dumps(info))
+    cases = [
+        (tmp_path / "other", [], "not a LeRobot dataset"),
+        (other_version, [], "a LeRobot v2.1 dataset"),
+        (features, [], "features differ from this export's: lateness_ms"),
+        (root, ["--inputs", "R"], "made with --inputs RA, not R"),
+    ]
+    for out, extra, message in cases:
+        args = ("export", str(sessions[1]), "--format", "lerobot", "--out", str(out), "--append", *extra)
+        refused = followme(*args, "--json")
+        assert refused.returncode == 2 and message in one_json_object(refused.stdout)["error"], refused.stdout
+    before = _snapshot(root)
+    (root / "meta" / "stats.json.partial").mkdir()  # the stats cannot be written: after the data files
+    with pytest.raises(IsADirectoryError):
+        export(sessions[1:], "lerobot", root, append=True)
+    (root / "meta" / "stats.json.partial").rmdir()
+    assert _snapshot(root) == before  # the new data and episodes files are gone again
+    damaged = tmp_path / "damaged.mcap"
+    damaged.write_bytes(sessions[1].read_bytes())
+    damaged.with_name("damaged.labels.json").write_text("{not json")
+    bad = followme("export", str(damaged), "--format", "lerobot", "--out", str(root), "--append", "--json")
+    assert bad.returncode == 2 and "labels" in one_json_object(bad.stdout)["error"]
+    assert _snapshot(root) == before
+
+
+def test_append_removes_what_an_interrupted_append_left(sessions: list[Path], tmp_path: Path) -> None:
+    """A crash between the commit's renames leaves files that no committed episode refers to."""
+    root = tmp_path / "ds"
+    export(sessions[:1], "lerobot", root)
+    orphan = root / "data" / "chunk-000" / "file-001.parquet"
+    orphan.write_bytes((root / "data" / "chunk-000" / "file-000.parquet").read_bytes())
+    half = root / "meta" / "episodes" / "chunk-000" / "file-001.parquet.partial"
+    half.write_bytes(b"half")
+    report = export(sessions[1:], "lerobot", root, append=True)
+    assert sorted(report.removed) == sorted([str(orphan), str(half)])
+    frames = _frames(root)
+    assert frames["index"] == list(range(report.total_frames)) and report.total_episodes == 2
+
+
+def test_data_files_roll_over_at_the_size_limit(sessions: list[Path], tmp_path: Path) -> None:
+    from app.interop.lerobot import write_lerobot
+    from app.interop.lerobot_layout import next_file
+
+    report = write_lerobot(sessions, tmp_path / "ds", data_files_size_in_mb=0.01)
+    assert [Path(f).name for f in report.files] == ["file-000.parquet", "file-001.parquet"]
+    info = json.loads((tmp_path / "ds" / "meta" / "info.json").read_text())
+    assert info["data_files_size_in_mb"] == 0.01
+    assert [e["data/file_index"] for e in _episodes(tmp_path / "ds")] == [0, 1]
+    assert next_file(0, 998) == (0, 999) and next_file(0, 999) == (1, 0)  # 1000 files a chunk
 
 
 def test_rosbag2_directories_read_back_with_rosbags(sessions: list[Path], tmp_path: Path) -> None:
@@ -119,12 +297,10 @@ def test_rosbag2_keeps_the_metadata_and_lerobot_follows_the_input_set(
     custom = info["rosbag2_bagfile_information"]["custom_data"]
     assert custom["followme.session_name"] == read_session(sessions[0]).metadata["session_name"]
     export(sessions[:1], "lerobot", tmp_path / "r", inputs="R")
-    frames = pq.read_table(tmp_path / "r" / "data" / "chunk-000" / "episode_000000.parquet").to_pydict()
+    frames = _frames(tmp_path / "r")
     assert sum(frames["is_pair"]) == load_session(sessions[0], DatasetConfig(inputs="R")).report.pairs
-    stats = json.loads((tmp_path / "r" / "meta" / "stats.json").read_text())
-    assert len(stats["observation.state"]["mean"]) == 4 and all(
-        v is not None for v in stats["action"]["mean"]
-    )
+    info = json.loads((tmp_path / "r" / "meta" / "info.json").read_text())
+    assert info["followme"]["inputs"] == "R"
 
 
 def test_a_bad_session_stops_the_export_before_anything_is_written(

@@ -27,35 +27,58 @@ def add_parsers(sub: Any) -> None:
     add_json(imp)
     exp = sub.add_parser(
         "export",
-        help="sessions out: a LeRobot-style dataset, rosbag2 directories or CSV files",
-        description="Write sessions for other tools: --format lerobot (parquet + meta, one episode per "
-        "session, observation.state = r1, a1, r2, a2 and action = v, omega per tick), rosbag2 (one "
+        help="sessions out: a LeRobot v3.0 dataset, rosbag2 directories or CSV files",
+        description="Write sessions for other tools: --format lerobot (a LeRobot v3.0 dataset, one "
+        "episode per session: observation.state = r1, a1, r2, a2, action = v, omega, is_pair and the "
+        "review CSV's columns per tick; --append adds sessions to one written before), rosbag2 (one "
         "directory per session, rosbags' Writer, MCAP storage) or csv (one file per session).",
     )
     exp.add_argument("sessions", nargs="+", type=Path, metavar="SESSION.mcap")
     exp.add_argument("--format", required=True, choices=("lerobot", "rosbag2", "csv"))
-    exp.add_argument("--out", type=Path, required=True, metavar="PATH", help="a new (or empty) folder")
+    exp.add_argument(
+        "--out",
+        type=Path,
+        required=True,
+        metavar="PATH",
+        help="a new (or empty) folder; with --append the dataset",
+    )
     exp.add_argument(
         "--inputs",
         choices=("R", "A", "RA"),
         default="RA",
         help="lerobot: the input set of is_pair (default RA)",
     )
+    exp.add_argument(
+        "--append",
+        action="store_true",
+        help="lerobot: add the sessions to the followme LeRobot dataset in --out (those already in it are "
+        "skipped)",
+    )
     add_json(exp)
 
 
 def cmd_export(args: argparse.Namespace) -> int:
     from app.interop.export import export
+    from app.interop.lerobot import LeRobotDatasetError
 
     missing = [str(s) for s in args.sessions if not s.is_file()]
     if missing:
         raise BadInputError(f"no such session file: {', '.join(missing)}")
+    if args.append and args.format != "lerobot":
+        raise BadInputError(f"--append adds to a LeRobot dataset; it does not go with --format {args.format}")
     try:
-        report = export(args.sessions, args.format, args.out, inputs=args.inputs)
-    except FileExistsError as exc:
+        report = export(args.sessions, args.format, args.out, inputs=args.inputs, append=args.append)
+    except (FileExistsError, LeRobotDatasetError) as exc:
         raise BadInputError(str(exc)) from None
     unit = "messages" if args.format == "rosbag2" else "ticks"
-    text = f"exported {report.sessions} sessions ({report.frames} {unit}) as {args.format} into {args.out}"
+    verb = "appended" if args.append else "exported"
+    text = f"{verb} {report.sessions} sessions ({report.frames} {unit}) as {args.format} into {args.out}"
+    for skipped in report.skipped:
+        text += f"\n  skipped {skipped['session']}: {skipped['reason']}"
+    for removed in report.removed:
+        text += f"\n  removed {removed}: left by an interrupted append"
+    if args.format == "lerobot":
+        text += f"\n  the dataset: {report.total_episodes} episodes, {report.total_frames} frames"
     emit(args, report.as_dict(), text)
     return EXIT_OK
 

@@ -79,9 +79,9 @@ def export(
     if append and fmt != "lerobot":
         raise ValueError(f"--append adds to a LeRobot dataset; it does not go with --format {fmt}")
     target = Path(out)
-    if target.exists() and not target.is_dir():
+    if append and target.exists() and not target.is_dir():
         raise FileExistsError(f"{target}: exists and is not a folder")
-    if not append and target.exists() and any(target.iterdir()):
+    if not append and target.exists() and (not target.is_dir() or any(target.iterdir())):
         raise FileExistsError(f"{target}: exists and is not an empty folder; export into a new folder")
     report = ExportReport(fmt, str(target))
     if fmt == "lerobot":

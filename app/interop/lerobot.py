@@ -90,8 +90,9 @@ def session_id(arrays: SessionArrays) -> str:
 class _Dataset:
     """The dataset as committed: its info, episode rows (stats included) and next file numbers."""
 
-    def __init__(self, root: Path, inputs: str, *, append: bool) -> None:
+    def __init__(self, root: Path, inputs: str, *, append: bool, data_file_mb: float) -> None:
         self.root = root
+        self.data_file_mb = data_file_mb
         self.features = layout.features()
         self.inputs = inputs
         self.rows: list[dict[str, Any]] = []
@@ -128,7 +129,8 @@ class _Dataset:
             differ = sorted(set(stored) ^ set(self.features)) or sorted(
                 k for k in self.features if stored.get(k) != self.features[k]
             )
-            raise LeRobotDatasetError(self.root, f"its features differ from these's: {', '.join(differ)}")
+            names = ", ".join(differ)
+            raise LeRobotDatasetError(self.root, f"its features differ from this export's: {names}")
         if mark.get("inputs") != self.inputs:
             raise LeRobotDatasetError(
                 self.root, f"its is_pair was made with --inputs {mark.get('inputs')}, not {self.inputs}"
@@ -140,6 +142,7 @@ class _Dataset:
         if [r["episode_index"] for r in rows] != list(range(total)):
             raise LeRobotDatasetError(self.root, f"its episodes table does not hold episodes 0..{total - 1}")
         self.rows = rows
+        self.data_file_mb = float(info.get("data_files_size_in_mb", layout.DATA_FILES_SIZE_IN_MB))
         self.tasks = pq.read_table(self.root / layout.TASKS_PATH).column("task").to_pylist()
         self._remove_leftovers()
         if rows:
@@ -160,7 +163,7 @@ class _Dataset:
         }
         for folder, keep in (("data", data), ("meta/episodes", episodes)):
             for path in sorted((self.root / folder).glob("*/*")):
-                if path.relative_to(self.root).as_posix() not in keep:
+                if path.is_file() and path.relative_to(self.root).as_posix() not in keep:
                     path.unlink()
                     self.removed.append(str(path))
 
@@ -174,8 +177,8 @@ class _Dataset:
 class _DataFiles:
     """Frames into ``data/chunk-C/file-F.parquet.partial``, a new file past the size limit."""
 
-    def __init__(self, root: Path, first: tuple[int, int], schema: Any) -> None:
-        self.root, self.schema, self.current = root, schema, first
+    def __init__(self, root: Path, first: tuple[int, int], schema: Any, limit_mb: float) -> None:
+        self.root, self.schema, self.current, self.limit = root, schema, first, limit_mb * MB
         self.writer: Any = None
         self.frames_in_file = 0
         self.partials: list[Path] = []
@@ -190,7 +193,7 @@ class _DataFiles:
 
         if self.writer is not None:
             size = self._path().stat().st_size
-            if size + size / self.frames_in_file * table.num_rows >= layout.DATA_FILES_SIZE_IN_MB * MB:
+            if size + size / self.frames_in_file * table.num_rows >= self.limit:
                 self.close()
                 self.current = layout.next_file(*self.current)
         if self.writer is None:
@@ -210,14 +213,25 @@ class _DataFiles:
 
 
 def write_lerobot(
-    sessions: Sequence[str | os.PathLike[str]], target: Path, *, inputs: str = "RA", append: bool = False
+    sessions: Sequence[str | os.PathLike[str]],
+    target: Path,
+    *,
+    inputs: str = "RA",
+    append: bool = False,
+    data_files_size_in_mb: float = layout.DATA_FILES_SIZE_IN_MB,
 ) -> LeRobotReport:
-    """Write ``sessions`` as a LeRobot v3.0 dataset in ``target``, or add them to the one there."""
-    dataset = _Dataset(target, inputs, append=append)
+    """Write ``sessions`` as a LeRobot v3.0 dataset in ``target``, or add them to the one there.
+
+    ``data_files_size_in_mb``: a new data file starts where the current one would pass it (LeRobot's
+    default, 100; an appended dataset keeps its own)."""
+    dataset = _Dataset(target, inputs, append=append, data_file_mb=data_files_size_in_mb)
     report = LeRobotReport(removed=dataset.removed)
     fresh = _read_new(sessions, dataset, report)
+    if not fresh and dataset.rows:  # nothing to add: the dataset stays as it is, byte for byte
+        report.total_episodes, report.total_frames = len(dataset.rows), dataset.frames
+        return report
     schema = layout.arrow_schema(dataset.features)
-    data = _DataFiles(target, dataset.next_data, schema)
+    data = _DataFiles(target, dataset.next_data, schema, dataset.data_file_mb)
     partials: list[Path] = []
     try:
         new_rows = _write_episodes(fresh, dataset, data, schema, inputs)
@@ -235,6 +249,7 @@ def write_lerobot(
             frames=int(rows[-1]["dataset_to_index"]) if rows else 0,
             tasks=len(dataset.tasks),
             inputs=inputs,
+            data_files_size_in_mb=dataset.data_file_mb,
         )
         partials.append(_write_json(target / layout.INFO_PATH, info))
     except BaseException:

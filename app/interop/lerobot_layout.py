@@ -191,7 +191,13 @@ def tasks_table(tasks: list[str]) -> Any:
 
 
 def info_json(
-    feats: dict[str, dict[str, Any]], *, episodes: int, frames: int, tasks: int, inputs: str
+    feats: dict[str, dict[str, Any]],
+    *,
+    episodes: int,
+    frames: int,
+    tasks: int,
+    inputs: str,
+    data_files_size_in_mb: float = DATA_FILES_SIZE_IN_MB,
 ) -> dict[str, Any]:
     """``meta/info.json``: LeRobot's keys, and followme's own under ``followme``."""
     return {
@@ -201,7 +207,7 @@ def info_json(
         "total_frames": frames,
         "total_tasks": tasks,
         "chunks_size": CHUNKS_SIZE,
-        "data_files_size_in_mb": DATA_FILES_SIZE_IN_MB,
+        "data_files_size_in_mb": data_files_size_in_mb,
         "video_files_size_in_mb": VIDEO_FILES_SIZE_IN_MB,
         "fps": FPS,
         "splits": {"train": f"0:{episodes}"},
