@@ -5,8 +5,12 @@ its pose; each radio's node sits at its mount, so its range circle (a unit circl
 and its angle-of-arrival ray are drawn in the radio's own frame exactly as the radio reports them. A
 reading is green when valid and fresh, amber when valid but older than the safety layer's limit and
 red when invalid. In shadow and autonomous mode the policy's intended path (its command held for 2 s)
-is drawn in green ahead of the chair. With "follow chair" the world is shifted so the chair stays at
-the origin, which keeps the camera on it whatever the user does with the view.
+is drawn in green ahead of the chair.
+
+What the view follows (the "Follow" dropdown): **chair and leader** (the live UI's default) shifts the
+world so their midpoint stays at the origin and backs each browser's camera off as they draw apart
+(:mod:`app.ui.camera`); **chair** shifts it so the chair stays at the origin (the review's default),
+which keeps the camera on it whatever the user does with the view; **nothing** leaves the world put.
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ import numpy as np
 import viser
 
 from app.sim.geometry import RadioMount, chair_to_world, estimate_leader
+from app.ui.camera import Centre, Framings
 from app.ui.state import LiveState
 from recorder.model import Command, Pose2D, Tick, UwbReading
 
@@ -79,6 +84,13 @@ def reading_colour(reading: UwbReading, max_age_s: float) -> tuple[int, int, int
 Trails = dict[str, list[tuple[float, float]]]
 """World-frame polylines by name: ``chair``, ``leader`` (truth) and ``estimate``."""
 
+FOLLOW_BOTH = "chair and leader"
+FOLLOW_CHAIR = "chair"
+FOLLOW_NOTHING = "nothing"
+FOLLOW_OPTIONS = (FOLLOW_BOTH, FOLLOW_CHAIR, FOLLOW_NOTHING)
+CHAIR_Z = 0.25
+LEADER_Z = 0.9
+
 
 class SceneView:
     """The scene's nodes, and :meth:`draw`, which shows one tick at one chair pose.
@@ -93,6 +105,7 @@ class SceneView:
         mounts: tuple[RadioMount, RadioMount],
         *,
         fresh_s: float = 0.15,
+        follow: str = FOLLOW_CHAIR,
     ) -> None:
         self.mounts = mounts
         self.fresh_s = fresh_s
@@ -103,9 +116,23 @@ class SceneView:
         # in it) would answer keys that late.
         scene.configure_environment_map(hdri=None)
         scene.configure_default_lights(enabled=True, cast_shadow=False)
-        server.initial_camera.position = (-5.0, -3.0, 5.5)
-        server.initial_camera.look_at = (1.5, 0.0, 0.0)
-        self.follow = server.gui.add_checkbox("Follow chair", initial_value=True)
+        if follow == FOLLOW_BOTH:
+            # Behind, above and a little to the left, looking at the midpoint: a leader walking on
+            # ahead drifts up and to the left, away from the control panel on the right.
+            server.initial_camera.position = (-7.0, 2.5, 6.0)
+            server.initial_camera.look_at = (0.0, 0.0, 0.0)
+        else:  # behind and above the chair, looking a little ahead of it
+            server.initial_camera.position = (-5.0, -3.0, 5.5)
+            server.initial_camera.look_at = (1.5, 0.0, 0.0)
+        self.follow = server.gui.add_dropdown(
+            "Follow",
+            FOLLOW_OPTIONS,
+            initial_value=follow,
+            hint="chair and leader: both stay in view, the camera backs off as they part; chair: the "
+            "chair stays at the centre; nothing: the world stays put",
+        )
+        self.centre = Centre()
+        self.framings = Framings(server)
         self._world = scene.add_frame("/world", show_axes=False)
         self.grid = scene.add_grid(
             "/world/grid", width=60.0, height=60.0, cell_size=1.0, section_size=5.0, shadow_opacity=0.0
@@ -214,7 +241,8 @@ class SceneView:
         trails: Trails | None = None,
     ) -> None:
         """Show ``tick`` with the chair at ``pose``; ``trails`` replaces the trails when given."""
-        offset = (-pose.x, -pose.y) if self.follow.value else (0.0, 0.0)
+        leader = (tick.truth.leader.x, tick.truth.leader.y) if tick.truth is not None else estimate
+        offset = self._offset(pose, leader)
         self._world.position = (offset[0], offset[1], 0.0)
         self._chair.position = (pose.x + offset[0], pose.y + offset[1], 0.0)
         self._chair.wxyz = _yaw_quaternion(pose.yaw)
@@ -236,6 +264,22 @@ class SceneView:
             self._trail_chair.points = polyline(trails.get("chair", []))
             self._trail_leader.points = polyline(trails.get("leader", []))
             self._trail_estimate.points = polyline(trails.get("estimate", []), z=0.03)
+
+    def _offset(self, pose: Pose2D, leader: tuple[float, float] | None) -> tuple[float, float]:
+        """How far the world is shifted for what the view follows; backs the cameras off for both."""
+        follow = self.follow.value
+        if follow == FOLLOW_CHAIR:
+            return (-pose.x, -pose.y)
+        if follow != FOLLOW_BOTH:
+            self.centre.reset()
+            return (0.0, 0.0)
+        target = (pose.x, pose.y) if leader is None else ((pose.x + leader[0]) / 2, (pose.y + leader[1]) / 2)
+        cx, cy = self.centre.update(target)
+        points = [np.array([pose.x - cx, pose.y - cy, CHAIR_Z])]
+        if leader is not None:
+            points.append(np.array([leader[0] - cx, leader[1] - cy, LEADER_Z]))
+        self.framings.frame(points)
+        return (-cx, -cy)
 
     def _update_radios(self, tick: Tick) -> None:
         for k, (reading, (ring, ray, box)) in enumerate(
@@ -274,7 +318,7 @@ class ScenePanel(SceneView):
         *,
         fresh_s: float = 0.15,
     ) -> None:
-        super().__init__(server, mounts, fresh_s=fresh_s)
+        super().__init__(server, mounts, fresh_s=fresh_s, follow=FOLLOW_BOTH)
         self.state = state
         self._frames = 0
 
@@ -290,4 +334,13 @@ class ScenePanel(SceneView):
         self.draw(tick, pose, estimate, self.state.trails() if self._frames % 5 == 0 else None)
 
 
-__all__ = ["ScenePanel", "SceneView", "Trails", "reading_colour"]
+__all__ = [
+    "FOLLOW_BOTH",
+    "FOLLOW_CHAIR",
+    "FOLLOW_NOTHING",
+    "FOLLOW_OPTIONS",
+    "ScenePanel",
+    "SceneView",
+    "Trails",
+    "reading_colour",
+]
