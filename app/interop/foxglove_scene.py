@@ -50,6 +50,20 @@ from recorder.schemas import BASE_FRAME, UWB_FRAMES, WORLD_FRAME
 
 SCENE_TOPIC = "/followme/scene"
 TRANSFORMS_TOPIC = "/followme/transforms"
+OFFSET_TOPIC = "/followme/leader_offset"
+"""The leader's distance and angular offset from the chair, estimated and (in simulation) true: what
+the paper's Table II scores, as a small JSON message a Foxglove plot reads directly."""
+
+OFFSET_SCHEMA: dict[str, object] = {
+    "title": "followme.LeaderOffset",
+    "type": "object",
+    "properties": {
+        "distance_m": {"type": ["number", "null"], "description": "fused estimate: distance from base_link"},
+        "angle_deg": {"type": ["number", "null"], "description": "fused estimate: bearing, left positive"},
+        "true_distance_m": {"type": ["number", "null"], "description": "ground truth (simulation)"},
+        "true_angle_deg": {"type": ["number", "null"], "description": "ground truth (simulation)"},
+    },
+}
 
 RADIO_HEIGHT_M = 0.5
 """Where the radios are drawn above the floor (the followme UI draws them there too)."""
@@ -88,6 +102,24 @@ class SceneFrame:
     """The fused leader estimate in ``base_link`` (``None``: the radios say nothing about direction)."""
     leader: tuple[float, float] | None = None
     """The true leader in ``world`` (simulation only)."""
+
+
+def leader_offset(frame: SceneFrame) -> dict[str, float | None]:
+    """The message of :data:`OFFSET_TOPIC` for ``frame`` (``None`` where there is nothing to say)."""
+    out: dict[str, float | None] = dict.fromkeys(
+        ("distance_m", "angle_deg", "true_distance_m", "true_angle_deg")
+    )
+    if frame.estimate is not None:
+        ex, ey = frame.estimate
+        out["distance_m"] = round(math.hypot(ex, ey), 4)
+        out["angle_deg"] = round(math.degrees(math.atan2(ey, ex)), 3)
+    if frame.leader is not None:
+        x, y, yaw = frame.chair
+        dx, dy = frame.leader[0] - x, frame.leader[1] - y
+        forward, left = math.cos(yaw) * dx + math.sin(yaw) * dy, -math.sin(yaw) * dx + math.cos(yaw) * dy
+        out["true_distance_m"] = round(math.hypot(forward, left), 4)
+        out["true_angle_deg"] = round(math.degrees(math.atan2(left, forward)), 3)
+    return out
 
 
 def _timestamp(stamp_ns: int) -> Timestamp:
@@ -234,4 +266,13 @@ class FoxgloveScene:
         )
 
 
-__all__ = ["SCENE_TOPIC", "TRANSFORMS_TOPIC", "FoxgloveScene", "RadioView", "SceneFrame"]
+__all__ = [
+    "OFFSET_SCHEMA",
+    "OFFSET_TOPIC",
+    "SCENE_TOPIC",
+    "TRANSFORMS_TOPIC",
+    "FoxgloveScene",
+    "RadioView",
+    "SceneFrame",
+    "leader_offset",
+]

@@ -14,8 +14,9 @@ import numpy.typing as npt
 
 from app.evaluation.metrics import MAX_READING_AGE_S
 from app.evaluation.shadow import ShadowMetrics, ShadowTracker
-from app.sim.geometry import RadioMount, estimate_leader
+from app.sim.geometry import DEFAULT_MOUNTS, RadioMount, estimate_leader
 from recorder.arrays import SessionArrays
+from recorder.metadata import radio_mounts
 from recorder.model import Command, Mode
 
 F64 = npt.NDArray[np.float64]
@@ -43,6 +44,13 @@ def dead_reckon(applied: F64, t: F64) -> F64:
     out[1:, 1] = np.cumsum(v * np.sin(yaw) * dt)
     out[1:, 2] = yaw
     return out
+
+
+def session_mounts(arrays: SessionArrays) -> tuple[RadioMount, RadioMount]:
+    """Where the session says its two radios sat (the defaults for what it does not say)."""
+    recorded = radio_mounts(arrays.metadata) or ()
+    first, second = (RadioMount(*recorded[k]) if k < len(recorded) else DEFAULT_MOUNTS[k] for k in range(2))
+    return first, second
 
 
 def leader_estimate_chair(arrays: SessionArrays, mounts: tuple[RadioMount, RadioMount]) -> F64:

@@ -31,7 +31,6 @@ import numpy as np
 import numpy.typing as npt
 
 from app.evaluation.metrics import (
-    DEFAULT_MOUNTS,
     RunMetrics,
     RunSeries,
     run_metrics,
@@ -43,11 +42,11 @@ from app.review.derive import (
     dead_reckon,
     leader_estimate_chair,
     recorded_shadow_metrics,
+    session_mounts,
 )
 from app.sim.geometry import RadioMount
 from recorder.arrays import SessionArrays
 from recorder.labels import LabelsError, SessionLabels, load_labels
-from recorder.metadata import radio_mounts
 from recorder.model import TICK_PERIOD_S, Mode
 from recorder.reader import read_session
 
@@ -258,12 +257,6 @@ def _finite_list(values: F64) -> list[float | None]:
     return [v if math.isfinite(v) else None for v in rounded.tolist()]
 
 
-def _mounts(arrays: SessionArrays) -> tuple[RadioMount, RadioMount]:
-    recorded = radio_mounts(arrays.metadata) or DEFAULT_MOUNTS
-    first, second = (RadioMount(x, y, yaw) for x, y, yaw in (recorded + DEFAULT_MOUNTS)[:2])
-    return first, second
-
-
 def _channels(arrays: SessionArrays, series: RunSeries) -> dict[str, F64]:
     ranges = np.where(arrays.range_valid, arrays.ranges, np.nan)
     angles = np.degrees(np.where(arrays.aoa_valid & arrays.range_valid, arrays.aoas, np.nan))
@@ -311,7 +304,7 @@ def open_review(path: str | os.PathLike[str]) -> ReviewSession:
     started = time.perf_counter()
     name = os.fspath(path)
     arrays = read_session(name)
-    mounts = _mounts(arrays)
+    mounts = session_mounts(arrays)
     series = run_series(arrays)
     truth = arrays.truth_valid
     if len(arrays) and truth.all():

@@ -11,7 +11,8 @@ can never make the chair's loop late (the core does not know it exists). It stre
   session, and the reverse;
 - **the 3D scene** (:mod:`app.interop.foxglove_scene`): ``/followme/scene`` (``foxglove.SceneUpdate``)
   and ``/followme/transforms`` (``foxglove.FrameTransforms``), every second tick (25 Hz, as the UI's
-  scene), with the chair where the UI's scene puts it (ground truth, else dead reckoning).
+  scene), with the chair where the UI's scene puts it (ground truth, else dead reckoning), and the
+  leader's distance and angular offset (``/followme/leader_offset``, JSON).
 
 Viewers only: the server advertises no capability (no client publishing, services or parameters), so
 nothing a Foxglove client sends reaches anything. On loopback it binds the port asked for; off loopback
@@ -28,7 +29,16 @@ import foxglove
 from foxglove.channels import FrameTransformsChannel, SceneUpdateChannel
 from foxglove.websocket import WebSocketServer
 
-from app.interop.foxglove_scene import SCENE_TOPIC, TRANSFORMS_TOPIC, FoxgloveScene, RadioView, SceneFrame
+from app.interop.foxglove_scene import (
+    OFFSET_SCHEMA,
+    OFFSET_TOPIC,
+    SCENE_TOPIC,
+    TRANSFORMS_TOPIC,
+    FoxgloveScene,
+    RadioView,
+    SceneFrame,
+    leader_offset,
+)
 from app.sim.geometry import RadioMount, estimate_leader
 from app.ui.addresses import is_loopback
 from app.ui.foxglove_relay import TokenRelay
@@ -112,6 +122,7 @@ class FoxgloveBridge:
         }
         self._scene = SceneUpdateChannel(SCENE_TOPIC, context=self.context)
         self._transforms = FrameTransformsChannel(TRANSFORMS_TOPIC, context=self.context)
+        self._offset = foxglove.Channel(OFFSET_TOPIC, schema=OFFSET_SCHEMA, context=self.context)
         self._server: WebSocketServer | None = None
         self._relay: TokenRelay | None = None
         self.port = endpoint.port
@@ -166,6 +177,7 @@ class FoxgloveBridge:
             frame = self.frame(tick)
             self._transforms.log(self.scene.transforms(frame), log_time=tick.stamp_ns)
             self._scene.log(self.scene.update(frame), log_time=tick.stamp_ns)
+            self._offset.log(leader_offset(frame), log_time=tick.stamp_ns)
 
     def on_events(self, events: list[Event]) -> None:
         channel = self._channels[EVENTS_TOPIC]
