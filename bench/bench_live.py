@@ -46,6 +46,7 @@ import numpy as np
 from app.core.process import core_address, spawn_core
 from app.core.runtime import LiveConfig
 from app.ui.core_client import CoreClient
+from app.ui.foxglove_bridge import FoxgloveEndpoint
 from app.ui.server import LiveUI, UiConfig
 from recorder.model import TICK_PERIOD_S, Mode, Tick
 from recorder.reader import read_session
@@ -158,6 +159,7 @@ def chair(
     duration_s: float = 3600,
     writer_process: bool = False,
     warm_policy: bool = True,
+    foxglove: FoxgloveEndpoint | None = None,
 ) -> Iterator[tuple[CoreClient, LiveUI | None]]:
     """A core process and, with ``ui``, the viser UI in this process attached to it."""
     config = LiveConfig(
@@ -172,7 +174,8 @@ def chair(
     process = spawn_core(config)
     client = CoreClient(core_address(sessions), process=process)
     client.wait_for_status()
-    live = LiveUI(client, UiConfig(port=0, scene_hz=float(os.environ.get("SCENE_HZ", "25")))) if ui else None
+    scene_hz = float(os.environ.get("SCENE_HZ", "25"))
+    live = LiveUI(client, UiConfig(port=0, scene_hz=scene_hz, foxglove=foxglove)) if ui else None
     if live is not None:
         live.start()
     try:
