@@ -42,7 +42,8 @@ def _frames(root: Path) -> dict[str, list[Any]]:
     import pyarrow as pa
 
     files = sorted((root / "data").glob("*/*.parquet"))
-    return pa.concat_tables([pq.read_table(f) for f in files]).to_pydict()
+    frames: dict[str, list[Any]] = pa.concat_tables([pq.read_table(f) for f in files]).to_pydict()
+    return frames
 
 
 def _episodes(root: Path) -> list[dict[str, Any]]:
