@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from app.interop import lerobot_files as files
 from app.interop import lerobot_layout as layout
 from app.interop import lerobot_stats as stats
 from recorder.arrays import SessionArrays
@@ -136,8 +137,8 @@ class _Dataset:
                 self.root, f"its is_pair was made with --inputs {mark.get('inputs')}, not {self.inputs}"
             )
         total = int(info["total_episodes"])
-        files = sorted((self.root / "meta" / "episodes").glob("*/*.parquet"))
-        rows = [row for path in files for row in pq.read_table(path).to_pylist()]
+        tables = sorted((self.root / "meta" / "episodes").glob("*/*.parquet"))
+        rows = [row for path in tables for row in pq.read_table(path).to_pylist()]
         rows = sorted((r for r in rows if r["episode_index"] < total), key=lambda r: r["episode_index"])
         if [r["episode_index"] for r in rows] != list(range(total)):
             raise LeRobotDatasetError(self.root, f"its episodes table does not hold episodes 0..{total - 1}")
@@ -174,44 +175,6 @@ class _Dataset:
         )
 
 
-class _DataFiles:
-    """Frames into ``data/chunk-C/file-F.parquet.partial``, a new file past the size limit."""
-
-    def __init__(self, root: Path, first: tuple[int, int], schema: Any, limit_mb: float) -> None:
-        self.root, self.schema, self.current, self.limit = root, schema, first, limit_mb * MB
-        self.writer: Any = None
-        self.frames_in_file = 0
-        self.partials: list[Path] = []
-
-    def _path(self) -> Path:
-        chunk, file = self.current
-        return self.root / (layout.DATA_PATH.format(chunk_index=chunk, file_index=file) + layout.PARTIAL)
-
-    def write(self, table: Any) -> tuple[int, int]:
-        """Write one episode; returns the (chunk, file) it went into."""
-        import pyarrow.parquet as pq
-
-        if self.writer is not None:
-            size = self._path().stat().st_size
-            if size + size / self.frames_in_file * table.num_rows >= self.limit:
-                self.close()
-                self.current = layout.next_file(*self.current)
-        if self.writer is None:
-            path = self._path()
-            path.parent.mkdir(parents=True, exist_ok=True)
-            self.writer = pq.ParquetWriter(path, self.schema, compression="zstd")
-            self.partials.append(path)
-            self.frames_in_file = 0
-        self.writer.write_table(table, row_group_size=64 * 1024)
-        self.frames_in_file += table.num_rows
-        return self.current
-
-    def close(self) -> None:
-        if self.writer is not None:
-            self.writer.close()
-            self.writer = None
-
-
 def write_lerobot(
     sessions: Sequence[str | os.PathLike[str]],
     target: Path,
@@ -231,18 +194,18 @@ def write_lerobot(
         report.total_episodes, report.total_frames = len(dataset.rows), dataset.frames
         return report
     schema = layout.arrow_schema(dataset.features)
-    data = _DataFiles(target, dataset.next_data, schema, dataset.data_file_mb)
+    data = files.DataFiles(target, dataset.next_data, schema, dataset.data_file_mb)
     partials: list[Path] = []
     try:
         new_rows = _write_episodes(fresh, dataset, data, schema, inputs)
         data.close()
         partials += data.partials
         if new_rows:
-            partials.append(_write_episode_rows(target, new_rows, dataset.next_episodes))
+            partials.append(files.write_episode_rows(target, new_rows, dataset.next_episodes))
         rows = dataset.rows + new_rows
-        partials.append(_write_json(target / layout.STATS_PATH, _dataset_stats(rows, dataset.features)))
+        partials.append(files.write_json(target / layout.STATS_PATH, _dataset_stats(rows, dataset.features)))
         if not (target / layout.TASKS_PATH).exists():
-            partials.append(_write_tasks(target, dataset.tasks))
+            partials.append(files.write_tasks(target, dataset.tasks))
         info = layout.info_json(
             dataset.features,
             episodes=len(rows),
@@ -251,7 +214,7 @@ def write_lerobot(
             inputs=inputs,
             data_files_size_in_mb=dataset.data_file_mb,
         )
-        partials.append(_write_json(target / layout.INFO_PATH, info))
+        partials.append(files.write_json(target / layout.INFO_PATH, info))
     except BaseException:
         data.close()
         for path in {*partials, *data.partials}:
@@ -293,7 +256,7 @@ def _read_new(
 
 
 def _write_episodes(
-    fresh: list[_Session], dataset: _Dataset, data: _DataFiles, schema: Any, inputs: str
+    fresh: list[_Session], dataset: _Dataset, data: files.DataFiles, schema: Any, inputs: str
 ) -> list[dict[str, Any]]:
     from trainer.dataset import DatasetConfig
 
@@ -373,57 +336,6 @@ def _dataset_stats(rows: list[dict[str, Any]], features: dict[str, Any]) -> dict
         name: stats.aggregate(episode[name] for episode in per_episode) for name in features
     }
     return stats.stats_json(aggregated)
-
-
-def _write_episode_rows(root: Path, rows: list[dict[str, Any]], where: tuple[int, int]) -> Path:
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
-    path = root / (layout.EPISODES_PATH.format(chunk_index=where[0], file_index=where[1]) + layout.PARTIAL)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    pq.write_table(pa.Table.from_pylist(rows, schema=_episode_schema(rows)), path)
-    return path
-
-
-def _episode_schema(rows: list[dict[str, Any]]) -> Any:
-    """The episodes table's types: stats as float lists (count an int list), whatever a first row lacks."""
-    import pyarrow as pa
-
-    fields = []
-    for name, value in rows[0].items():
-        if name.startswith("stats/"):
-            kind = pa.list_(pa.int64()) if name.endswith("/count") else pa.list_(pa.float64())
-        elif name == "tasks":
-            kind = pa.list_(pa.string())
-        elif isinstance(value, bool):
-            kind = pa.bool_()
-        elif isinstance(value, int):
-            kind = pa.int64()
-        elif isinstance(value, float):
-            kind = pa.float64()
-        else:
-            kind = pa.string()
-        fields.append((name, kind))
-    return pa.schema(fields)
-
-
-def _write_tasks(root: Path, tasks: list[str]) -> Path:
-    import pyarrow.parquet as pq
-
-    path = root / (layout.TASKS_PATH + layout.PARTIAL)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    pq.write_table(layout.tasks_table(tasks), path)
-    return path
-
-
-def _write_json(path: Path, content: dict[str, Any]) -> Path:
-    partial = path.with_name(path.name + layout.PARTIAL)
-    partial.parent.mkdir(parents=True, exist_ok=True)
-    with open(partial, "w") as stream:
-        stream.write(json.dumps(content, indent=2, allow_nan=False) + "\n")
-        stream.flush()
-        os.fsync(stream.fileno())
-    return partial
 
 
 __all__ = ["LeRobotDatasetError", "LeRobotReport", "content_hash", "pairs_of", "session_id", "write_lerobot"]
