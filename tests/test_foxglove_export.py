@@ -16,6 +16,8 @@ from app.interop.foxglove_scene import OFFSET_TOPIC, SCENE_TOPIC, TRANSFORMS_TOP
 from app.simulate import SimulateConfig, run_simulation
 from recorder.reader import read_session
 from recorder.schemas import TOPIC_BY_NAME, typestore
+from tests.conftest import write_crashed
+from tests.test_cli import followme, one_json_object
 
 LAYOUT = Path(__file__).parent.parent / "docs" / "foxglove" / "followme-layout.json"
 
@@ -118,3 +120,20 @@ def _protobuf(descriptor_set: bytes, name: str) -> Any:
     for file in descriptor_pb2.FileDescriptorSet.FromString(descriptor_set).file:
         pool.Add(file)
     return message_factory.GetMessageClass(pool.FindMessageTypeByName(name))
+
+
+def test_the_cli_writes_a_copy_per_session_and_refuses_a_truncated_one(session: Path, tmp_path: Path) -> None:
+    done = followme(
+        "export", str(session), str(session), "--format", "foxglove", "--out", str(tmp_path / "f"), "--json"
+    )
+    assert done.returncode == 0, done.stderr
+    payload = one_json_object(done.stdout)
+    assert payload["sessions"] == 2 and [Path(f).name for f in payload["files"]] == [
+        "walk.foxglove.mcap",
+        "walk-2.foxglove.mcap",
+    ]
+    assert all(any(m[0] == SCENE_TOPIC for m in _messages(Path(f))) for f in payload["files"])
+    crashed = write_crashed(session, tmp_path / "crashed.mcap", fraction=0.6)
+    refused = followme("export", str(crashed), "--format", "foxglove", "--out", str(tmp_path / "g"), "--json")
+    assert refused.returncode == 2 and "recover" in one_json_object(refused.stdout)["error"]
+    assert not (tmp_path / "g").exists() or not any((tmp_path / "g").iterdir())  # nothing half-written

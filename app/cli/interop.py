@@ -27,14 +27,16 @@ def add_parsers(sub: Any) -> None:
     add_json(imp)
     exp = sub.add_parser(
         "export",
-        help="sessions out: a LeRobot v3.0 dataset, rosbag2 directories or CSV files",
+        help="sessions out: a LeRobot v3.0 dataset, rosbag2 directories, Foxglove-ready copies or CSV files",
         description="Write sessions for other tools: --format lerobot (a LeRobot v3.0 dataset, one "
         "episode per session: observation.state = r1, a1, r2, a2, action = v, omega, is_pair and the "
         "review CSV's columns per tick; --append adds sessions to one written before), rosbag2 (one "
-        "directory per session, rosbags' Writer, MCAP storage) or csv (one file per session).",
+        "directory per session, rosbags' Writer, MCAP storage), foxglove (a copy of each session with "
+        "the 3D scene added, to open with docs/foxglove/followme-layout.json) or csv (one file per "
+        "session).",
     )
     exp.add_argument("sessions", nargs="+", type=Path, metavar="SESSION.mcap")
-    exp.add_argument("--format", required=True, choices=("lerobot", "rosbag2", "csv"))
+    exp.add_argument("--format", required=True, choices=("lerobot", "rosbag2", "foxglove", "csv"))
     exp.add_argument(
         "--out",
         type=Path,

@@ -1,4 +1,4 @@
-"""Datasets out: ``followme export SESSION.mcap... --format {lerobot,rosbag2,csv} --out PATH``.
+"""Datasets out: ``followme export SESSION.mcap... --format {lerobot,rosbag2,foxglove,csv} --out PATH``.
 
 - **lerobot**: a LeRobot dataset in the v3.0 layout LeRobot reads today (:mod:`app.interop.lerobot`,
   :mod:`app.interop.lerobot_layout`), one episode per session, one frame per tick:
@@ -10,6 +10,8 @@
   message definitions inside, so ``ros2 bag play`` and rosbags read the followme types), every topic
   (an empty one too) copied message for message, the session's metadata in ``metadata.yaml``'s
   ``custom_data`` (``followme.<key>``).
+- **foxglove**: one copy per session that opens ready in Foxglove, every record of the session plus
+  the 3D scene (:mod:`app.interop.foxglove_export`).
 - **csv**: one CSV per session, the review's aligned ticks (``app.review.export.ticks_csv``).
 """
 
@@ -24,7 +26,7 @@ from typing import Any
 from recorder.arrays import SessionArrays
 from recorder.reader import read_session
 
-FORMATS = ("lerobot", "rosbag2", "csv")
+FORMATS = ("lerobot", "rosbag2", "foxglove", "csv")
 
 
 @dataclass
@@ -87,10 +89,12 @@ def export(
     if fmt == "lerobot":
         _lerobot(sessions, target, report, inputs, append)
         return report
-    loaded = [read_session(s, strict=fmt == "rosbag2") for s in sessions]
+    loaded = [read_session(s, strict=fmt in ("rosbag2", "foxglove")) for s in sessions]
     target.mkdir(parents=True, exist_ok=True)
     if fmt == "rosbag2":
         _rosbag2(sessions, loaded, target, report)
+    elif fmt == "foxglove":
+        _foxglove(sessions, loaded, target, report)
     else:
         _csv(sessions, loaded, target, report)
     return report
@@ -103,6 +107,23 @@ def _stem(path: str | os.PathLike[str], used: set[str]) -> str:
         stem = f"{Path(path).stem}-{n}"
     used.add(stem)
     return stem
+
+
+def _foxglove(
+    sessions: Sequence[str | os.PathLike[str]],
+    loaded: list[SessionArrays],
+    target: Path,
+    report: ExportReport,
+) -> None:
+    from app.interop.foxglove_export import write_foxglove_copy
+
+    used: set[str] = set()
+    for session, arrays in zip(sessions, loaded, strict=True):
+        path = target / f"{_stem(session, used)}.foxglove.mcap"
+        write_foxglove_copy(session, arrays, path)
+        report.files.append(str(path))
+        report.sessions += 1
+        report.frames += len(arrays)
 
 
 def _csv(

@@ -10,11 +10,11 @@ every :data:`SCENE_EVERY_TICKS` ticks at the tick's stamp. With ``docs/foxglove/
 a Foxglove user opens the copy and sees the chair, the radios and the leader moving.
 
 Why a copy rather than the scene in every session (measured, ``docs/interop.md``): the scene adds
-about 17 MB an hour at 25 Hz to a session of 47 MB an hour (+36 %), for pictures that are a pure
+about 21 MB an hour at 25 Hz to a session of 47 MB an hour (+45 %), for pictures that are a pure
 function of what the session already holds and of the radio mounts in its metadata; and a session with
 protobuf channels in it no longer opens in rosbags (its MCAP reader expects ``ros2msg`` schemas
 throughout), which followme's sessions promise. So sessions stay plain ROS 2 bags, and the copy is
-made when someone wants to look, at about 4,000 scene updates a second.
+made when someone wants to look (about 5 s for 10 minutes of session).
 
 The scene is derived as the live view and the review derive it: the chair at its ground-truth pose
 where the session has one, else dead-reckoned from the applied commands; the leader estimate fused as
