@@ -24,6 +24,7 @@ from app.cli.common import (
     scenario_list,
     seed_list,
 )
+from app.cli.runs import add_runner_options, expect, report_failures, study_runner
 
 
 def add_parsers(sub: Any) -> None:
@@ -86,6 +87,7 @@ def add_parsers(sub: Any) -> None:
     ev.add_argument("--out", type=Path, required=True, metavar="DIR")
     ev.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     ev.add_argument("--overwrite", action="store_true", help="replace runs already in DIR")
+    add_runner_options(ev)
     add_json(ev)
 
     sh = sub.add_parser(
@@ -132,6 +134,7 @@ def add_parsers(sub: Any) -> None:
         help="one replicate per seed",
     )
     dg.add_argument("--epochs", type=positive_int, default=None, help="cap on epochs (quick looks)")
+    add_runner_options(dg)
     add_json(dg)
 
     t2 = sub.add_parser(
@@ -149,6 +152,7 @@ def add_parsers(sub: Any) -> None:
     )
     t2.add_argument("--epochs", type=positive_int, default=None, help="cap on epochs (quick looks)")
     t2.add_argument("--no-robustness", action="store_true", help="skip the harsher- and other-radio rows")
+    add_runner_options(t2)
     add_json(t2)
 
 
@@ -207,9 +211,26 @@ def cmd_dagger(args: argparse.Namespace) -> int:
         train_seeds=args.train_seeds,
         epochs=args.epochs,
     )
-    steps = 4 * len(config.train_seeds)
-    with _step_bar(steps, "step") as step:
-        report = run_dagger(config, on_step=step)
+    from app.experiments.runs import TasksFailedError
+
+    replicates = len(config.train_seeds)
+    rounds = len(config.round_scenarios) * len(config.round_seeds)
+    checkpoints = 1 + len(config.weightings)
+    try:
+        with study_runner(args) as runner:
+            expect(
+                runner,
+                replicates
+                * (
+                    1
+                    + rounds
+                    + len(config.weightings)
+                    + checkpoints * len(config.experiments) * len(config.seeds)
+                ),
+            )
+            report = run_dagger(config, runner)
+    except TasksFailedError as exc:
+        return report_failures(args, exc)
     emit(args, report, format_dagger(report) + f"\nwrote {args.out / 'dagger.md'} and dagger.json")
     return EXIT_OK
 
@@ -244,7 +265,7 @@ def _hardware_seed(text: str) -> int | str:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from app.evaluation.runner import BUILTIN_CONTROLLERS, EvaluateConfig, evaluate, summary_path
+    from app.evaluation.runner import BUILTIN_CONTROLLERS, EvaluateConfig, summary_path
 
     if args.controller not in BUILTIN_CONTROLLERS and not Path(args.controller).is_dir():
         raise BadInputError(
@@ -268,13 +289,23 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         )
     except ValueError as exc:
         raise BadInputError(str(exc)) from exc
-    from tqdm import tqdm
+    from app.experiments.evaluations import check_overwrite, merge_seeds, seed_tasks
+    from app.experiments.runs import TasksFailedError
+    from app.sim.scenarios import make_leader_path
 
-    with tqdm(total=len(config.seeds), unit="run", leave=False, disable=None) as bar:
-        try:
-            result = evaluate(config, on_run=lambda record: bar.update(1))
-        except (ValueError, FileExistsError, FileNotFoundError) as exc:
-            raise BadInputError(str(exc)) from exc
+    try:  # bad input is refused here, before any run starts
+        make_leader_path(config.scenario, config.seeds[0], config.duration_s)
+        check_overwrite(config)
+    except (ValueError, FileExistsError, FileNotFoundError) as exc:
+        raise BadInputError(str(exc)) from exc
+    tasks = seed_tasks(config, f"{config.name} on {config.scenario}")
+    try:
+        with study_runner(args) as runner:
+            expect(runner, len(tasks))
+            done = runner.run_all("evaluate", tasks)
+    except TasksFailedError as exc:
+        return report_failures(args, exc)
+    result = merge_seeds(config, list(done.values()))
     payload = result.as_dict()
     summary = summary_path(config, result.radios)
     payload["metrics_file"] = str(summary)
@@ -294,12 +325,18 @@ def cmd_table2(args: argparse.Namespace) -> int:
         epochs=args.epochs,
         robustness=() if args.no_robustness else Table2Config.robustness,
     )
-    total = len(config.rows) * (len(config.train_seeds) + len(config.experiments)) + 2 * len(
-        config.experiments
-    )
-    total += len(config.robustness) * len(config.experiments) * 3
-    with _step_bar(total, "step") as step:
-        report = run_table2(config, on_step=step)
+    from app.experiments.runs import TasksFailedError
+
+    trainings = len(config.rows) * len(config.train_seeds)
+    robust = (len(config.train_seeds) if ("lstm", "RA") in config.rows else 0) + 2
+    drives = (trainings + 2) * len(config.experiments)
+    drives += len(config.robustness) * len(config.experiments) * robust
+    try:
+        with study_runner(args) as runner:
+            expect(runner, trainings + drives * len(config.seeds))
+            report = run_table2(config, runner)
+    except TasksFailedError as exc:
+        return report_failures(args, exc)
     emit(args, report, format_table2(report) + f"\nwrote {args.out / 'table2.md'}, table2.json and boxplots")
     return EXIT_OK
 

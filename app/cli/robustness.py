@@ -16,6 +16,7 @@ from app.cli.common import (
     scenario_list,
     seed_list,
 )
+from app.cli.runs import add_runner_options, expect, report_failures, study_runner
 
 
 def _rows(text: str) -> tuple[tuple[str, str], ...]:
@@ -106,9 +107,13 @@ def add_parsers(sub: Any) -> None:
         help="pair each observation with the command this much later (default: the preset's, 0.16 s)",
     )
     rb.add_argument(
-        "--workers", type=positive_int, default=None, help="worker processes (default: the cores)"
+        "--workers",
+        type=positive_int,
+        default=None,
+        help="local worker processes (default: the cores; with --ray the cluster's CPUs decide)",
     )
     rb.add_argument("--epochs", type=positive_int, default=None, help="cap on epochs (quick looks)")
+    add_runner_options(rb)
     add_json(rb)
 
 
@@ -148,15 +153,16 @@ def cmd_robustness(args: argparse.Namespace) -> int:
         )
     except ValueError as exc:
         raise BadInputError(str(exc)) from exc
-    from tqdm import tqdm
+    from app.experiments.runs import TasksFailedError
 
-    with tqdm(leave=False, disable=None, unit="job") as bar:
-
-        def step(label: str) -> None:
-            bar.set_description(label)
-            bar.update(1)
-
-        report = run_robustness(config, on_step=step)
+    policies = len(config.demo_seeds) * len(config.rows) * len(config.train_seeds)
+    drives = (policies + len(config.demo_seeds) * 2) * len(config.courses)
+    try:
+        with study_runner(args, workers=config.workers, unit="job") as runner:
+            expect(runner, len(config.demo_seeds) + policies + drives)
+            report = run_robustness(config, runner)
+    except TasksFailedError as exc:
+        return report_failures(args, exc)
     summary = {
         "out": str(args.out),
         "report": str(args.out / "robustness.md"),

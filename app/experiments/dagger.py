@@ -26,17 +26,20 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 from app.evaluation.metrics import RunMetrics, aggregate
-from app.evaluation.runner import EvaluateConfig, evaluate
+from app.evaluation.runner import EvaluateConfig
+from app.experiments.evaluations import merge_seeds, seed_tasks
 from app.experiments.practice import drive_practice_round, round_summary
+from app.experiments.runs import SerialRunner, Task, TaskRunner
 from app.experiments.table1 import make_demonstration
 from app.experiments.table2 import EXPERIMENTS
+from app.experiments.training_tasks import TrainSpec, train_checkpoint
 from app.sim.takeover import TakeoverConfig
+from trainer.config import TrainConfig
 from trainer.weighting import WEIGHTINGS, WeightingName
 
 
@@ -63,17 +66,12 @@ class DaggerConfig:
     takeover: TakeoverConfig = field(default_factory=TakeoverConfig)
 
 
-def _train(
+def _train_spec(
     sessions: list[Path], out: Path, weighting: WeightingName, seed: int, config: DaggerConfig
-) -> Path:
-    from trainer.checkpoint import save_checkpoint
-    from trainer.config import TrainConfig
-    from trainer.train import train
-
-    if (out / "checkpoint.json").exists():
-        return out
-    result = train(
-        sessions,
+) -> TrainSpec:
+    return TrainSpec(
+        tuple(str(p) for p in sessions),
+        str(out),
         TrainConfig(
             model="lstm",
             inputs="RA",
@@ -83,85 +81,140 @@ def _train(
             weighting=weighting,
         ),
     )
-    save_checkpoint(result, out, overwrite=True)
-    return out
 
 
-def _evaluate(
-    checkpoint: Path, label: str, target: float, config: DaggerConfig
-) -> dict[str, list[RunMetrics]]:
-    runs: dict[str, list[RunMetrics]] = {}
-    for experiment in config.experiments:
-        result = evaluate(
-            EvaluateConfig(
-                controller=str(checkpoint),
-                scenario=experiment,
-                out=config.out / "runs" / label,
-                seeds=config.seeds,
-                hardware_seed=config.demo_seed,
-                target_distance_m=target,
-                label=label.replace("/", "-"),
-                figures=False,
-                overwrite=True,
-            )
+def _evaluations(checkpoint: Path, label: str, target: float, config: DaggerConfig) -> list[EvaluateConfig]:
+    return [
+        EvaluateConfig(
+            controller=str(checkpoint),
+            scenario=experiment,
+            out=config.out / "runs" / label,
+            seeds=config.seeds,
+            hardware_seed=config.demo_seed,
+            target_distance_m=target,
+            label=label.replace("/", "-"),
+            figures=False,
+            overwrite=True,
         )
-        runs[experiment] = [r.metrics for r in result.runs]
-    return runs
+        for experiment in config.experiments
+    ]
 
 
-def _drive_round(
-    policy: Path, scenario: str, seed: int, out: Path, *, takeover: TakeoverConfig, config: DaggerConfig
-) -> Path:
+@dataclass(frozen=True)
+class _RoundSpec:
     """The weak policy drives one path with the simulated operator taking over when it errs, on the
     chair of the demonstrations (its radios' biases and offsets, see table2)."""
-    return drive_practice_round(
-        policy,
-        out / f"round-{scenario}-seed{seed}.mcap",
-        scenario=scenario,
-        seed=seed,
-        duration_s=config.round_s,
-        hardware_seed=config.demo_seed,
-        takeover=takeover,
+
+    policy: str
+    session: str
+    scenario: str
+    seed: int
+    duration_s: float
+    hardware_seed: int
+    takeover: TakeoverConfig
+
+
+def _drive_round(spec: _RoundSpec) -> str:
+    drive_practice_round(
+        Path(spec.policy),
+        Path(spec.session),
+        scenario=spec.scenario,
+        seed=spec.seed,
+        duration_s=spec.duration_s,
+        hardware_seed=spec.hardware_seed,
+        takeover=spec.takeover,
     )
+    return spec.session
 
 
-def run_dagger(config: DaggerConfig, on_step: Callable[[str], None] | None = None) -> dict[str, Any]:
-    def step(text: str) -> None:
-        if on_step is not None:
-            on_step(text)
-
+def run_dagger(config: DaggerConfig, runner: TaskRunner | None = None) -> dict[str, Any]:
+    """Every replicate's steps as tasks of ``runner`` (default: one after another here), phase by phase
+    across replicates: the weak policies, the rounds, the retrainings, the evaluations (one task per
+    checkpoint, experiment and simulation seed). A failed task stops the study after its phase."""
+    runner = runner or SerialRunner()
     config.out.mkdir(parents=True, exist_ok=True)
     demo, stats = make_demonstration(config.out, config.demo_seed, config.demo_s, config.perturb)
     target = stats["distance_mean_m"]
     takeover = replace(config.takeover, target_distance_m=target)
     weak_label = f"weak ({config.demo_s:.0f} s of demos)"
+    folders = {seed: config.out / f"seed{seed}" for seed in config.train_seeds}
+    weak_done = runner.run_all(
+        "train weak",
+        [
+            Task(
+                f"seed {seed} weak policy",
+                train_checkpoint,
+                (_train_spec([demo], folders[seed] / "policies" / "weak", "none", seed, config),),
+            )
+            for seed in config.train_seeds
+        ],
+    )
+    weak = {seed: Path(weak_done[f"seed {seed} weak policy"]) for seed in config.train_seeds}
+    round_specs = {
+        f"seed {seed} round {scenario} seed {r}": (
+            seed,
+            _RoundSpec(
+                str(weak[seed]),
+                str(folders[seed] / f"round-{scenario}-seed{r}.mcap"),
+                scenario,
+                r,
+                config.round_s,
+                config.demo_seed,
+                takeover,
+            ),
+        )
+        for seed in config.train_seeds
+        for scenario in config.round_scenarios
+        for r in config.round_seeds
+    }
+    driven = runner.run_all("round", [Task(n, _drive_round, (spec,)) for n, (_, spec) in round_specs.items()])
+    rounds = {
+        seed: [Path(driven[n]) for n, (s, _) in round_specs.items() if s == seed]
+        for seed in config.train_seeds
+    }
+    retrain = {
+        (seed, weighting): _train_spec(
+            [demo, *rounds[seed]], folders[seed] / "policies" / f"dagger-{weighting}", weighting, seed, config
+        )
+        for seed in config.train_seeds
+        for weighting in config.weightings
+    }
+    runner.run_all(
+        "retrain",
+        [Task(f"seed {s} retrain {w}", train_checkpoint, (spec,)) for (s, w), spec in retrain.items()],
+    )
+    checkpoints = {
+        seed: {
+            weak_label: weak[seed],
+            **{f"+1 round, {w}": Path(retrain[(seed, w)].checkpoint) for w in config.weightings},
+        }
+        for seed in config.train_seeds
+    }
+    evaluations = {
+        (seed, label): _evaluations(checkpoint, f"seed{seed}/{checkpoint.name}", target, config)
+        for seed, by_label in checkpoints.items()
+        for label, checkpoint in by_label.items()
+    }
+
+    def tasks_of(ev: EvaluateConfig) -> list[Task]:
+        return seed_tasks(ev, f"{ev.name} on {ev.scenario}")
+
+    done = runner.run_all("evaluate", [t for evs in evaluations.values() for ev in evs for t in tasks_of(ev)])
     pooled: dict[str, dict[str, list[RunMetrics]]] = {}
     replicates: list[dict[str, Any]] = []
     for seed in config.train_seeds:
-        folder = config.out / f"seed{seed}"
-        weak = _train([demo], folder / "policies" / "weak", "none", seed, config)
-        step(f"seed {seed}: trained the weak policy")
-        rounds = [
-            _drive_round(weak, scenario, r, folder, takeover=takeover, config=config)
-            for scenario in config.round_scenarios
-            for r in config.round_seeds
-        ]
-        step(f"seed {seed}: drove the round")
-        checkpoints = {weak_label: weak}
-        for weighting in config.weightings:
-            name = f"+1 round, {weighting}"
-            checkpoints[name] = _train(
-                [demo, *rounds], folder / "policies" / f"dagger-{weighting}", weighting, seed, config
-            )
-        step(f"seed {seed}: retrained")
         rows: dict[str, Any] = {}
-        for label, checkpoint in checkpoints.items():
-            runs = _evaluate(checkpoint, f"seed{seed}/{checkpoint.name}", target, config)
+        for label in checkpoints[seed]:
+            runs: dict[str, list[RunMetrics]] = {}
+            for ev in evaluations[(seed, label)]:
+                merged = merge_seeds(ev, [done[t.name] for t in tasks_of(ev)])
+                runs[ev.scenario] = [r.metrics for r in merged.runs]
             rows[label] = {e: aggregate(r) for e, r in runs.items()}
             for experiment, metrics in runs.items():
                 pooled.setdefault(label, {}).setdefault(experiment, []).extend(metrics)
-        step(f"seed {seed}: evaluated")
-        replicates.append({"train_seed": seed, "rounds": [round_summary(p) for p in rounds], "rows": rows})
+        replicates.append(
+            {"train_seed": seed, "rounds": [round_summary(p) for p in rounds[seed]], "rows": rows}
+        )
     report = {
         "demonstration": {
             "path": demo.name,

@@ -17,7 +17,8 @@ Tuning and judging stay apart by seeds: the demonstration seeds and the simulati
 arguments, and ``docs/results.md`` says which were used to tune the recipe and which to judge it.
 
 Every demonstration, checkpoint and run is a file under ``out`` and is reused when present, so an
-interrupted study resumes; the work runs in a pool of worker processes (one torch thread each).
+interrupted study resumes; the work runs as tasks (:mod:`app.experiments.runs`): in a pool of worker
+processes by default (one torch thread each), or on Ray (``--ray``).
 """
 
 from __future__ import annotations
@@ -25,13 +26,11 @@ from __future__ import annotations
 import json
 import os
 import time
-from collections.abc import Callable, Iterable
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field, replace
-from multiprocessing import get_context
 from pathlib import Path
-from typing import Any, Literal, TypeVar
+from typing import Any, Literal
 
+from app.experiments.runs import RunnerSettings, Task, TaskRunner, open_runner
 from app.experiments.table2 import EXPERIMENTS, Row, row_label
 from app.sim.recipe import DEFAULT_RECIPE, DemonstrationRecipe, PracticeRound
 from app.sim.scenarios import UNSEEN_COURSES
@@ -44,8 +43,6 @@ of the same kind, with its own device biases, noise levels and angle offsets."""
 
 ROWS: tuple[Row, ...] = (("lstm", "RA"), ("mlp", "RA"), ("svm", "RA"))
 REFERENCES: tuple[str, ...] = ("expert", "baseline")
-
-T = TypeVar("T")
 
 
 @dataclass(frozen=True)
@@ -201,41 +198,41 @@ def _drive_job(job: _DriveJob) -> dict[str, Any]:
     return record
 
 
-def _init_worker() -> None:
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-
-
 # -- the study ---------------------------------------------------------------------------------------------
 
 
-def run_robustness(config: RobustnessConfig, on_step: Callable[[str], None] | None = None) -> dict[str, Any]:
-    """Record, train, drive and judge; write ``robustness.json``, ``robustness.md`` and figures."""
+def run_robustness(config: RobustnessConfig, runner: TaskRunner | None = None) -> dict[str, Any]:
+    """Record, train, drive and judge; write ``robustness.json``, ``robustness.md`` and figures.
+
+    Each recording, training and run is a task of ``runner`` (default: a pool of ``config.workers``
+    processes, or this process for one); a failed task stops the study after its phase
+    (:class:`~app.experiments.runs.TasksFailedError`), and a rerun reuses everything that finished.
+    """
     from app.experiments.robustness_report import build_report, draw_worst, format_report
 
     started = time.perf_counter()
     out = config.out
     out.mkdir(parents=True, exist_ok=True)
     seconds: dict[str, float] = {}
-    context = get_context("spawn")
-    with ProcessPoolExecutor(config.workers, mp_context=context, initializer=_init_worker) as pool:
+    owned = runner is None
+    runner = runner or open_runner(RunnerSettings(workers=config.workers))
+    try:
 
-        def parallel(label: str, jobs: Iterable[tuple[Callable[..., T], tuple[Any, ...]]]) -> list[T]:
+        def parallel(phase: str, tasks: list[Task]) -> list[Any]:
             t0 = time.perf_counter()
-            futures = [pool.submit(fn, *args) for fn, args in jobs]
-            results = []
-            for k, future in enumerate(futures):
-                results.append(future.result())
-                if on_step is not None:
-                    on_step(f"{label} {k + 1}/{len(futures)}")
-            seconds[label] = time.perf_counter() - t0
-            return results
+            done = runner.run_all(phase, tasks)
+            seconds[phase] = time.perf_counter() - t0
+            return [done[task.name] for task in tasks]
 
         demos = dict(
             zip(
                 config.demo_seeds,
                 parallel(
                     "record",
-                    ((_record_job, (out / "demos", seed, config.recipe)) for seed in config.demo_seeds),
+                    [
+                        Task(f"record demo{seed}", _record_job, (out / "demos", seed, config.recipe))
+                        for seed in config.demo_seeds
+                    ],
                 ),
                 strict=True,
             )
@@ -248,8 +245,9 @@ def run_robustness(config: RobustnessConfig, on_step: Callable[[str], None] | No
         ]
         trained = parallel(
             "train",
-            (
-                (
+            [
+                Task(
+                    f"train demo{seed} {row_label(row)}-train{train_seed}",
                     _train_job,
                     (
                         _TrainJob(
@@ -267,7 +265,7 @@ def run_robustness(config: RobustnessConfig, on_step: Callable[[str], None] | No
                     ),
                 )
                 for seed, row, train_seed, path in policies
-            ),
+            ],
         )
         drives = [
             (seed, f"{row_label(row)}-train{train_seed}", str(path))
@@ -278,8 +276,9 @@ def run_robustness(config: RobustnessConfig, on_step: Callable[[str], None] | No
         keys = [(seed, label, course) for seed, label, _ in drives for course in config.courses]
         runs = parallel(
             "drive",
-            (
-                (
+            [
+                Task(
+                    f"drive demo{seed} {label} on {course}",
                     _drive_job,
                     (
                         _DriveJob(
@@ -295,8 +294,11 @@ def run_robustness(config: RobustnessConfig, on_step: Callable[[str], None] | No
                 )
                 for seed, label, controller in drives
                 for course in config.courses
-            ),
+            ],
         )
+    finally:
+        if owned:
+            runner.close()
     metrics: dict[int, dict[str, dict[str, dict[str, Any]]]] = {}
     for (seed, label, course), record in zip(keys, runs, strict=True):
         metrics.setdefault(seed, {}).setdefault(label, {})[course] = record

@@ -20,14 +20,16 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 from app.evaluation.metrics import RunSeries
-from app.evaluation.runner import EvaluateConfig, EvaluationResult, evaluate
+from app.evaluation.runner import EvaluateConfig, EvaluationResult
+from app.experiments.evaluations import merge_seeds, seed_tasks
+from app.experiments.runs import SerialRunner, Task, TaskRunner
 from app.experiments.table1 import make_demonstration
+from app.experiments.training_tasks import TrainSpec, train_checkpoint
 from trainer.config import PresetName, TrainConfig
 from trainer.features import InputSet
 from trainer.policies import ModelName
@@ -89,51 +91,56 @@ def row_label(row: Row) -> str:
     return f"{row[0]}-{row[1]}"
 
 
-def train_rows(
-    config: Table2Config, demo: Path, on_step: Callable[[str], None] | None
-) -> dict[str, list[Path]]:
-    """Train (or reuse) one checkpoint per row and training seed under ``out/policies``.
+def train_rows(config: Table2Config, demo: Path, runner: TaskRunner) -> dict[str, list[Path]]:
+    """Train (or reuse) one checkpoint per row and training seed under ``out/policies``, one task each.
 
     Returns row label -> checkpoint directories (one per training seed).
     """
-    from trainer.checkpoint import save_checkpoint
-    from trainer.train import train
-
     folder = config.out / "policies"
     folder.mkdir(parents=True, exist_ok=True)
+    specs = {
+        f"train {row_label(row)} seed {seed}": (
+            row_label(row),
+            TrainSpec(
+                (str(demo),),
+                str(folder / f"{row_label(row)}-train{seed}"),
+                TrainConfig(
+                    model=row[0],
+                    inputs=row[1],
+                    preset=config.preset,
+                    seed=seed,
+                    epochs=config.epochs,
+                    test_fraction=config.test_fraction,
+                ),
+            ),
+        )
+        for row in config.rows
+        for seed in config.train_seeds
+    }
+    done = runner.run_all(
+        "train", [Task(name, train_checkpoint, (spec,)) for name, (_, spec) in specs.items()]
+    )
     checkpoints: dict[str, list[Path]] = {}
-    for model, inputs in config.rows:
-        label = row_label((model, inputs))
-        for seed in config.train_seeds:
-            path = folder / f"{label}-train{seed}"
-            if not (path / "checkpoint.json").exists():
-                result = train(
-                    [demo],
-                    TrainConfig(
-                        model=model,
-                        inputs=inputs,
-                        preset=config.preset,
-                        seed=seed,
-                        epochs=config.epochs,
-                        test_fraction=config.test_fraction,
-                    ),
-                )
-                save_checkpoint(result, path, overwrite=True)
-            checkpoints.setdefault(label, []).append(path)
-            if on_step is not None:
-                on_step(f"trained {label} (seed {seed})")
+    for name, (label, _) in specs.items():
+        checkpoints.setdefault(label, []).append(Path(done[name]))
     return checkpoints
 
 
-def run_table2(config: Table2Config, on_step: Callable[[str], None] | None = None) -> dict[str, Any]:
-    """Train, evaluate every controller on every experiment, write the report; return the JSON."""
+def run_table2(config: Table2Config, runner: TaskRunner | None = None) -> dict[str, Any]:
+    """Train, evaluate every controller on every experiment, write the report; return the JSON.
+
+    Every training and every (controller, experiment, radios, seed) run is a task of ``runner``
+    (default: one after another in this process); a failed task stops the study after its phase
+    (:class:`~app.experiments.runs.TasksFailedError`) with what finished on disk.
+    """
     from app.evaluation.figures import boxplots
 
+    runner = runner or SerialRunner()
     config.out.mkdir(parents=True, exist_ok=True)
     demo, demo_stats = make_demonstration(
         config.out, config.demo_seed, config.demo_duration_s, config.perturb
     )
-    checkpoints = train_rows(config, demo, on_step)
+    checkpoints = train_rows(config, demo, runner)
     target = demo_stats["distance_mean_m"]  # the demonstration's mean true distance, all ticks
     controllers: dict[str, list[str]] = {
         label: [str(p) for p in paths] for label, paths in checkpoints.items()
@@ -141,31 +148,50 @@ def run_table2(config: Table2Config, on_step: Callable[[str], None] | None = Non
     controllers["baseline"] = ["baseline"]
     controllers["expert"] = ["expert"]
 
-    def run(label: str, experiment: str, profile: str) -> EvaluationResult:
+    def configs(label: str, experiment: str, profile: str) -> list[EvaluateConfig]:
         # The paper's policies drove the chair they learned on: every run here uses the radios of the
         # demonstration (its seed's devices), except the robustness row that gives each seed its own.
         sensor = "nominal" if profile == OTHER_RADIOS else profile
         hardware = None if profile == OTHER_RADIOS else config.demo_seed
-        results = [
-            evaluate(
-                EvaluateConfig(
-                    controller=controller,
-                    scenario=experiment,
-                    out=config.out / "runs" / label,
-                    seeds=config.seeds,
-                    sensor=sensor,
-                    hardware_seed=hardware,
-                    radios="each",  # with hardware None: each seed's own radios, not the checkpoint's
-                    target_distance_m=target,
-                    label=Path(controller).name if controller not in ("baseline", "expert") else label,
-                    figures=profile == "nominal",
-                    overwrite=True,
-                )
+        return [
+            EvaluateConfig(
+                controller=controller,
+                scenario=experiment,
+                out=config.out / "runs" / label,
+                seeds=config.seeds,
+                sensor=sensor,
+                hardware_seed=hardware,
+                radios="each",  # with hardware None: each seed's own radios, not the checkpoint's
+                target_distance_m=target,
+                label=Path(controller).name if controller not in ("baseline", "expert") else label,
+                figures=profile == "nominal",
+                overwrite=True,
             )
             for controller in controllers[label]
         ]
-        if on_step is not None:
-            on_step(f"{label} on {experiment} ({profile})")
+
+    cells = [(label, e, "nominal") for e in config.experiments for label in controllers]
+    cells += [
+        (label, e, profile)
+        for profile in config.robustness
+        for e in config.experiments
+        for label in ROBUSTNESS_CONTROLLERS
+        if label in controllers
+    ]
+    planned = {cell: configs(*cell) for cell in cells}
+    tasks = [
+        task
+        for (label, e, profile), evaluations in planned.items()
+        for ev in evaluations
+        for task in seed_tasks(ev, f"{ev.name} on {e} ({profile})")
+    ]
+    done = runner.run_all("drive", tasks)
+
+    def run(label: str, experiment: str, profile: str) -> EvaluationResult:
+        results = [
+            merge_seeds(ev, [done[t.name] for t in seed_tasks(ev, f"{ev.name} on {experiment} ({profile})")])
+            for ev in planned[(label, experiment, profile)]
+        ]
         first = results[0]
         if len(results) == 1:
             return first
