@@ -32,6 +32,7 @@ from app.sim.disturbance import DisturbanceConfig, DisturbedBase
 from app.sim.seeding import Stream, stream_rng
 from app.sim.takeover import TakeoverConfig, TakeoverSupervisor
 from app.sim.world import SimBase, SimConfig, SimUwbSource, SimWorld
+from recorder.metadata import SIM_CHAIR_ID
 from recorder.model import Mode, Tick
 from recorder.writer import SessionWriter
 from recorder.writer_process import SessionWriterProcess
@@ -142,6 +143,7 @@ def session_metadata(config: SimulateConfig, sim: SimConfig, duration_s: float) 
     """The ``followme.session`` metadata of a simulated session: enough to reproduce it."""
     return {
         "session_name": config.session_name or config.out.stem,
+        "chair_id": SIM_CHAIR_ID,
         "source": "simulator",
         "scenario": config.scenario,
         "seed": str(config.seed),

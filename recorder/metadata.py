@@ -58,6 +58,10 @@ def _json_text(value: object) -> str:
     return value if isinstance(value, str) else json.dumps(value, sort_keys=True)
 
 
+SIM_CHAIR_ID = "sim"
+"""The ``chair_id`` of sessions recorded from the simulated chair."""
+
+
 @dataclass(frozen=True)
 class SessionMetadata:
     """The well-known keys of ``followme.session`` as typed fields; ``extra`` holds any other keys.
@@ -67,6 +71,8 @@ class SessionMetadata:
     """
 
     session_name: str = ""
+    chair_id: str = ""
+    """Which chair recorded it (the hardware file's ``chair_id``, ``--chair-id``, or ``sim``)."""
     scenario: str = ""
     seed: int | None = None
     controller: str = ""
@@ -78,7 +84,7 @@ class SessionMetadata:
 
     def to_dict(self) -> dict[str, str]:
         out: dict[str, str] = dict(self.extra)
-        for key in ("session_name", "scenario", "controller", "operator_notes", "created"):
+        for key in ("session_name", "chair_id", "scenario", "controller", "operator_notes", "created"):
             value = getattr(self, key)
             if value:
                 out[key] = value
@@ -168,6 +174,7 @@ __all__ = [
     "NOTES_RECORD",
     "RECOVERY_RECORD",
     "SESSION_RECORD",
+    "SIM_CHAIR_ID",
     "STATS_RECORD",
     "SessionMetadata",
     "check_record",

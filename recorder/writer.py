@@ -25,6 +25,7 @@ from __future__ import annotations
 import atexit
 import contextlib
 import errno
+import fcntl
 import json
 import logging
 import os
@@ -187,6 +188,9 @@ class SessionWriter:
             self._stream: IO[bytes] = open(self.path, "r+b" if claimed else "xb")  # noqa: SIM115
         except OSError as exc:
             raise WriterError(self.path, f"cannot create the session file: {exc.strerror or exc}") from exc
+        # Held until the file is closed (the kernel drops it if this process dies): how a reader such as
+        # ``followme sync`` tells a file being recorded from a truncated one (being_recorded()).
+        fcntl.flock(self._stream.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
         try:
             self._mcap = McapWriter(
                 self._stream, chunk_size=chunk_size, compression=_COMPRESSION[compression]
@@ -497,6 +501,25 @@ class SessionWriter:
         self._stream.close()
 
 
+def being_recorded(path: str | os.PathLike[str]) -> bool:
+    """Whether a :class:`SessionWriter` (in any process) holds ``path`` open for writing now.
+
+    The writer holds an exclusive ``flock`` on its file from creation to close, and the kernel releases
+    it when the writer's process dies, so a truncated file nobody holds is a crashed session (to
+    recover), and one that is held is being recorded (leave it alone).
+    """
+    try:
+        with open(path, "rb") as stream:
+            try:
+                fcntl.flock(stream.fileno(), fcntl.LOCK_SH | fcntl.LOCK_NB)
+            except BlockingIOError:
+                return True
+            fcntl.flock(stream.fileno(), fcntl.LOCK_UN)
+            return False
+    except FileNotFoundError:
+        return False
+
+
 def _fsync_dir(path: str) -> None:
     """Make the new file's directory entry durable, so a power cut does not lose the whole file."""
     try:
@@ -511,4 +534,11 @@ def _fsync_dir(path: str) -> None:
         os.close(fd)
 
 
-__all__ = ["Compression", "EncodedTick", "SessionWriter", "WriterStats", "check_tick_order"]
+__all__ = [
+    "Compression",
+    "EncodedTick",
+    "SessionWriter",
+    "WriterStats",
+    "being_recorded",
+    "check_tick_order",
+]

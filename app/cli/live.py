@@ -71,6 +71,13 @@ def _common(p: argparse.ArgumentParser) -> None:
         help="start recording at launch (named NAME, else session-<time>)",
     )
     p.add_argument(
+        "--chair-id",
+        default="",
+        metavar="ID",
+        help="which chair records (stored in every session; default: the hardware file's chair_id, "
+        "else 'sim' for the simulated chair, else this machine's host name)",
+    )
+    p.add_argument(
         "--foxglove",
         type=_foxglove_endpoint,
         default=None,
@@ -158,6 +165,7 @@ def cmd_live(args: argparse.Namespace) -> int:
             sessions=args.sessions,
             policies=args.policies,
             policy=args.policy,
+            chair_id=args.chair_id,
             operator=args.operator,
             practice=args.practice,
         )

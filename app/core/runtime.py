@@ -28,6 +28,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import socket
 import sys
 import threading
 import time
@@ -47,6 +48,7 @@ from app.core.recording import RecordingControl, free_path, timestamped_stem
 from app.core.replay_buffer import TickRing
 from app.core.safety import SafetyConfig, SafetyLayer
 from app.core.teleop import RemoteOperator, TeleopHub
+from app.devices.config import CHAIR_ID_RULE, valid_chair_id
 from app.devices.hardware import Hardware
 from app.evaluation.shadow import ShadowTracker, TimedController
 from app.sim.demonstrator import Demonstrator, DemonstratorConfig
@@ -55,6 +57,7 @@ from app.sim.operator import SimulatedOperator
 from app.sim.seeding import Stream, stream_rng
 from app.sim.takeover import TakeoverConfig, TakeoverSupervisor
 from app.sim.world import SimBase, SimConfig, SimUwbSource, SimWorld
+from recorder.metadata import SIM_CHAIR_ID
 from recorder.model import Command, Mode
 
 log = logging.getLogger(__name__)
@@ -133,6 +136,9 @@ class LiveConfig:
     writer_process: bool = False
     """Record through a writer process (:mod:`recorder.writer_process`) instead of a writer thread of
     the core (``bench/bench_live.py`` measures both)."""
+    chair_id: str = ""
+    """Which chair records (``--chair-id``; recorded in every session). Empty: the hardware file's
+    ``chair_id``, else ``sim`` for the simulated chair and this machine's host name for a real one."""
 
     def __post_init__(self) -> None:
         if self.uwb not in ("sim", "serial"):
@@ -156,6 +162,8 @@ class LiveConfig:
             raise ValueError(f"--operator {self.operator!r}: expected 'browser' or 'simulated'")
         if self.operator == "simulated" and self.base != "sim":
             raise ValueError("--operator simulated drives the simulated chair: it needs --base sim")
+        if self.chair_id and not valid_chair_id(self.chair_id):
+            raise ValueError(f"--chair-id {self.chair_id!r}: {CHAIR_ID_RULE}")
 
 
 def live_config_to_dict(config: LiveConfig) -> dict[str, Any]:
@@ -383,6 +391,15 @@ class LiveRuntime:
     def has_policy(self) -> bool:
         return self.loop.policy is not None
 
+    @property
+    def chair_id(self) -> str:
+        """The chair's id as sessions record it (see :attr:`LiveConfig.chair_id`)."""
+        if self.config.chair_id:
+            return self.config.chair_id
+        if self.hardware is not None and self.hardware.config.chair_id:
+            return self.hardware.config.chair_id
+        return SIM_CHAIR_ID if self.config.base == "sim" else socket.gethostname()
+
     def session_metadata(self) -> dict[str, str]:
         """The metadata of a session recorded now (its name and notes are added by the recorder)."""
         cfg = self.config
@@ -390,6 +407,7 @@ class LiveRuntime:
             {"hardware": json.dumps(self.hardware.config.describe())} if self.hardware is not None else {}
         )
         return {
+            "chair_id": self.chair_id,
             "source": "simulator" if cfg.uwb == "sim" else "radios",
             "scenario": cfg.scenario if cfg.uwb == "sim" else "",
             "seed": str(cfg.seed),

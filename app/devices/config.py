@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -49,6 +50,14 @@ _RADIO_KEYS = {"format", "port", "baud", "tag", "aoa_sign", "x", "y", "yaw_deg",
 _BASE_KEYS = {"port", "baud", "track_m", "joystick", "joystick_v_max", "joystick_omega_max", "reconnect_s"}
 
 
+CHAIR_ID_RULE = "a chair id is 1-64 letters, digits, '.', '_' or '-' (it names the chair's folder in a fleet)"
+
+
+def valid_chair_id(text: str) -> bool:
+    """Whether ``text`` can name a chair (it becomes part of object-store keys)."""
+    return re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}", text) is not None
+
+
 class HardwareConfigError(ValueError):
     def __init__(self, path: str | os.PathLike[str], cause: str) -> None:
         self.path = os.fspath(path)
@@ -63,6 +72,8 @@ class HardwareConfig:
     mounts: tuple[RadioMount, RadioMount]
     base: BasePortConfig | None = None
     joystick: bool = False
+    chair_id: str = ""
+    """Which chair this is (``chair_id = "..."`` at the file's top level), recorded in every session."""
 
     def describe(self) -> dict[str, Any]:
         """For the session's metadata: what recorded it."""
@@ -97,12 +108,15 @@ def load_hardware_config(path: str | os.PathLike[str]) -> HardwareConfig:
     base, joystick = None, False
     if "base" in data:
         base, joystick = _base(name, data["base"])
-    unknown = set(data) - {"radios", "base"}
+    unknown = set(data) - {"radios", "base", "chair_id"}
     if unknown:
         raise HardwareConfigError(
-            name, f"unknown table(s) {', '.join(sorted(unknown))} (expected radios, base)"
+            name, f"unknown table(s) {', '.join(sorted(unknown))} (expected chair_id, radios, base)"
         )
-    return HardwareConfig(name, (radios[0], radios[1]), (mounts[0], mounts[1]), base, joystick)
+    chair_id = data.get("chair_id", "")
+    if not isinstance(chair_id, str) or (chair_id and not valid_chair_id(chair_id)):
+        raise HardwareConfigError(name, f"chair_id = {chair_id!r}: {CHAIR_ID_RULE}")
+    return HardwareConfig(name, (radios[0], radios[1]), (mounts[0], mounts[1]), base, joystick, chair_id)
 
 
 def _radio(path: str, where: str, table: object) -> tuple[RadioPortConfig, RadioMount]:

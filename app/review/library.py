@@ -30,6 +30,7 @@ from recorder.errors import (
 )
 from recorder.labels import LabelsError, load_labels
 from recorder.reader import SessionSummary, read_summary
+from recorder.writer import being_recorded
 
 BEING_WRITTEN_S = 10.0
 """A file without its end that changed this recently is a recording in progress, not a crash (the
@@ -54,6 +55,8 @@ class LibraryEntry:
     reason: str = ""
     file_size: int = 0
     name: str = ""
+    chair_id: str = ""
+    """Which chair recorded it (``chair_id`` metadata; empty for sessions older than it)."""
     start: str | None = None
     """ISO 8601 (UTC) of the first tick."""
     duration_s: float = 0.0
@@ -93,7 +96,7 @@ def list_entry(path: str | os.PathLike[str]) -> LibraryEntry:
     except SessionError as exc:
         status = next((s for kind, s in STATUS_BY_ERROR if isinstance(exc, kind)), "unreadable")
         age = _age_s(name)
-        if status == "truncated" and age < BEING_WRITTEN_S:
+        if status == "truncated" and (being_recorded(name) or age < BEING_WRITTEN_S):
             reason = (
                 f"{name}: written to {age:.0f} s ago: it is being recorded (or its recorder stopped just "
                 "now); rescan in a moment"
@@ -140,6 +143,7 @@ def _entry(summary: SessionSummary) -> LibraryEntry:
         status="ok",
         file_size=summary.file_size,
         name=meta.get("session_name", "") or Path(summary.path).stem,
+        chair_id=meta.get("chair_id", ""),
         start=summary.start_iso if ticks else None,
         duration_s=summary.duration_s,
         ticks=ticks,
