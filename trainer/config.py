@@ -41,6 +41,14 @@ from trainer.policies import (
 )
 from trainer.weighting import SiriusConfig, WeightingName, check_weighting
 
+DeviceName = Literal["cpu", "cuda", "auto"]
+"""Where a torch model (MLP, LSTM) is fitted (``followme train --device``): ``cpu`` (the default),
+``cuda`` (the first GPU; refused where torch sees none), ``auto`` (``cuda`` when torch sees a GPU, else
+``cpu``); :func:`trainer.fit_torch.resolve_device` decides. Not a :class:`TrainConfig` field on purpose:
+like ``threads`` it says how the fit runs, not what is learned, so it stays out of the checkpoint (the
+checkpoint's format and, on the CPU, its bytes are the same whichever device was asked for). The SVM
+is scikit-learn's and always fits on the CPU."""
+DEVICES: tuple[DeviceName, ...] = get_args(DeviceName)
 PresetName = Literal["default", "paper"]
 PRESETS: tuple[PresetName, ...] = get_args(PresetName)
 SplitName = Literal["chronological", "random"]
@@ -282,10 +290,12 @@ __all__ = [
     "DEFAULT_LABEL_LEAD_S",
     "DEFAULT_OPTIM",
     "DEFAULT_SVM",
+    "DEVICES",
     "LSTM_WINDOW",
     "PAPER_OPTIM",
     "PAPER_SVM",
     "PRESETS",
+    "DeviceName",
     "OptimConfig",
     "PresetName",
     "TrainConfig",

@@ -10,6 +10,13 @@ shard of a batch (see :func:`fit_torch`): training happens in its own process, n
 Reproducible: the seed fixes the initial weights, the batch order, the epochs' subsets and the noise,
 so the same data and config give the same weights bit for bit on the same machine, on any number of
 threads.
+
+On a GPU (``device="cuda"``, :func:`resolve_device`) the same loop runs with the net, the windows,
+every batch and the noise on the device: the initial weights are drawn on the CPU as always (so they
+are the CPU run's), the noise comes from a generator on the device seeded with the same seed, and the
+net is moved back to the CPU when the fit ends, so the checkpoint is written from CPU tensors in the
+same format. The weights are not the CPU run's bit for bit (the GPU's kernels round differently, and
+early stopping can amplify that), as with any other machine.
 """
 
 from __future__ import annotations
@@ -49,6 +56,31 @@ class FitLog:
     """The loss became NaN or inf; training stopped and the last finite weights were kept."""
 
 
+class DeviceUnavailableError(ValueError):
+    """``--device cuda`` where torch sees no CUDA device."""
+
+
+def resolve_device(name: str) -> torch.device:
+    """``cpu``, ``cuda`` or ``auto`` (cuda when torch sees a GPU, else cpu) as a torch device.
+
+    Raises :class:`DeviceUnavailableError` for ``cuda`` without a CUDA device, ``ValueError`` for a
+    name that is none of the three.
+    """
+    if name == "cpu":
+        return torch.device("cpu")
+    if name not in ("cuda", "auto"):
+        raise ValueError(f"device must be cpu, cuda or auto, got {name!r}")
+    if torch.cuda.is_available():
+        return torch.device("cuda")
+    if name == "auto":
+        return torch.device("cpu")
+    build = f"torch {torch.__version__}" + (", a CPU-only build" if torch.version.cuda is None else "")
+    raise DeviceUnavailableError(
+        f"--device cuda: no CUDA device here (torch.cuda.is_available() is False; {build}); "
+        "use --device cpu or auto"
+    )
+
+
 def seed_everything(seed: int) -> None:
     """Seed torch's global generator (initial weights); batch order and noise have their own."""
     torch.manual_seed(seed)
@@ -66,6 +98,7 @@ def fit_torch(
     progress: Callable[[Progress], None] | None = None,
     cancel: threading.Event | None = None,
     threads: int | None = None,
+    device: torch.device | str = "cpu",
 ) -> FitLog:
     """Train ``net`` in place on windows ``x`` ``(n, W, F)``, targets ``y`` ``(n, 2)``, weights ``w``.
 
@@ -79,6 +112,9 @@ def fit_torch(
     ``threads`` (default: every core) only bounds how many of the ``optim.batch_shards`` shards of a
     batch run at once, each on its own thread (see :class:`~trainer.config.OptimConfig`); the shards'
     gradients are summed in shard order, so the weights never depend on ``threads`` either.
+
+    ``device``: where the net, the batches and the noise live during the fit (``cpu``, or ``cuda`` from
+    :func:`resolve_device`); ``net`` is on the CPU again when this returns.
     """
     workers = max(1, threads or os.cpu_count() or 1)
     previous_threads = torch.get_num_threads()
@@ -100,11 +136,13 @@ def fit_torch(
             cancel=cancel,
             pool=pool,
             lanes=lanes,
+            device=torch.device(device),
         )
     finally:
         if pool is not None:
             pool.shutdown()
         torch.set_num_threads(previous_threads)
+        net.to("cpu")
 
 
 def epoch_size(n: int, optim: OptimConfig) -> int:
@@ -199,16 +237,21 @@ def _fit(
     cancel: threading.Event | None,
     pool: ThreadPoolExecutor | None = None,
     lanes: int = 1,
+    device: torch.device | None = None,
 ) -> FitLog:
-    generator = torch.Generator().manual_seed(seed)
+    device = device or torch.device("cpu")
+    net.to(device)
+    generator = torch.Generator(device=device).manual_seed(seed)
     order_rng = np.random.default_rng(seed)
-    xt = torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32))
-    yt = torch.from_numpy(np.ascontiguousarray(y, dtype=np.float32))
-    wt = torch.from_numpy(np.asarray(w, dtype=np.float32))
+    xt = torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32)).to(device)
+    yt = torch.from_numpy(np.ascontiguousarray(y, dtype=np.float32)).to(device)
+    wt = torch.from_numpy(np.asarray(w, dtype=np.float32)).to(device)
     val_t = None
     if val is not None and len(val[0]):
         keep = validation_subset(len(val[0]), optim.val_windows)
-        val_t = tuple(torch.from_numpy(np.ascontiguousarray(a[keep], dtype=np.float32)) for a in val)
+        val_t = tuple(
+            torch.from_numpy(np.ascontiguousarray(a[keep], dtype=np.float32)).to(device) for a in val
+        )
     params = list(net.parameters())
     opt: torch.optim.Optimizer
     if optim.optimizer == "adamw":
@@ -227,14 +270,15 @@ def _fit(
         total = 0.0
         weight_sum = 0.0
         # a fresh random subset every epoch (all of them, in a new order, when the budget covers n)
-        perm = torch.from_numpy(order_rng.permutation(n)[:per_epoch])
+        perm = torch.from_numpy(order_rng.permutation(n)[:per_epoch]).to(device)
         for lo in range(0, per_epoch, optim.batch_size):
             if cancel is not None and cancel.is_set():
                 raise TrainingCancelledError("training cancelled")
             idx = perm[lo : lo + optim.batch_size]
             xb, yb, wb = xt[idx], yt[idx], wt[idx]
             if optim.input_noise_std > 0:
-                xb = xb + optim.input_noise_std * torch.randn(xb.shape, generator=generator)
+                noise = torch.randn(xb.shape, generator=generator, device=device)
+                xb = xb + optim.input_noise_std * noise
             opt.zero_grad(set_to_none=True)
             if optim.batch_shards == 1:
                 loss = _weighted_mse(net(xb), yb, wb)
@@ -287,4 +331,12 @@ def _fit(
     return log
 
 
-__all__ = ["FitLog", "epoch_size", "fit_torch", "seed_everything", "validation_subset"]
+__all__ = [
+    "DeviceUnavailableError",
+    "FitLog",
+    "epoch_size",
+    "fit_torch",
+    "resolve_device",
+    "seed_everything",
+    "validation_subset",
+]

@@ -154,18 +154,22 @@ def train(
     cancel: threading.Event | None = None,
     *,
     threads: int | None = None,
+    device: str = "cpu",
 ) -> TrainResult:
     """Train one model on the human-driven ticks of ``sessions``.
 
     ``progress`` gets a :class:`~trainer.progress.Progress` after every epoch; setting ``cancel`` stops
     at the next batch with :class:`~trainer.errors.TrainingCancelledError`. ``threads``: torch's
-    threads for the fit (default every core; fewer beside a live loop). Raises
+    threads for the fit (default every core; fewer beside a live loop). ``device``: ``cpu``, ``cuda`` or
+    ``auto`` for the torch models (:data:`trainer.config.DeviceName`; the SVM ignores it). Raises
     :class:`~trainer.errors.DatasetError` for unusable sessions.
     """
     started = time.perf_counter()
     cfg = (config or TrainConfig()).resolved()
     dataset = build_dataset(sessions, cfg.dataset_config())
-    return train_on(dataset, cfg, progress=progress, cancel=cancel, started=started, threads=threads)
+    return train_on(
+        dataset, cfg, progress=progress, cancel=cancel, started=started, threads=threads, device=device
+    )
 
 
 def train_on(
@@ -176,6 +180,7 @@ def train_on(
     *,
     started: float | None = None,
     threads: int | None = None,
+    device: str = "cpu",
 ) -> TrainResult:
     """:func:`train` on a dataset already built (set ``dataset.weight`` for custom pair weights)."""
     t0 = time.perf_counter() if started is None else started
@@ -225,6 +230,7 @@ def train_on(
         progress=progress,
         cancel=cancel,
         threads=threads,
+        device=device,
     )
     fit_seconds = time.perf_counter() - fit_started
 
@@ -311,6 +317,7 @@ def _fit_model(
     progress: ProgressCallback | None,
     cancel: threading.Event | None,
     threads: int | None,
+    device: str = "cpu",
 ) -> tuple[Tensors, dict[str, Any], dict[str, Any]]:
     """Fit the configured family on normalized data; returns (arrays, training log, fit facts)."""
     assert cfg.optim is not None and cfg.svm is not None and cfg.window is not None
@@ -329,7 +336,7 @@ def _fit_model(
         )
         return tensors, {}, info
 
-    from trainer.fit_torch import fit_torch, seed_everything
+    from trainer.fit_torch import fit_torch, resolve_device, seed_everything
 
     val = None
     if len(val_idx):
@@ -341,6 +348,7 @@ def _fit_model(
         "progress": progress,
         "cancel": cancel,
         "threads": threads,
+        "device": resolve_device(device),
     }
     n_features = len(dataset.config.features)
     if cfg.model == "mlp":

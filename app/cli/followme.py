@@ -155,6 +155,13 @@ def _build_parser() -> argparse.ArgumentParser:
         help="retraining on interventions: iwr weighs them as much as all demonstrations; sirius also "
         "learns from the policy's own ticks, down-weighting those that led to a takeover",
     )
+    tr.add_argument(
+        "--device",
+        choices=["cpu", "cuda", "auto"],
+        default="cpu",
+        help="where MLP and LSTM fit: cpu (default), cuda (a GPU; exit 2 without one), auto (cuda if "
+        "torch sees one); the checkpoint is the same format either way; the SVM always fits on the CPU",
+    )
     tr.add_argument("--overwrite", action="store_true", help="replace CKPT if it exists")
     add_json(tr)
 
@@ -283,11 +290,18 @@ def _cmd_recover(args: argparse.Namespace) -> int:
 def _cmd_train(args: argparse.Namespace) -> int:
     from trainer.checkpoint import save_checkpoint
     from trainer.config import TrainConfig
+    from trainer.fit_torch import resolve_device
     from trainer.progress import tqdm_progress
     from trainer.train import train
 
     if args.out.exists() and not args.overwrite:
         raise BadInputError(f"{args.out} exists; pass --overwrite to replace it")
+    try:  # before any session is read: a missing GPU is known at once
+        device = resolve_device(args.device)
+    except ValueError as exc:
+        raise BadInputError(str(exc)) from exc
+    if args.model == "svm" and device.type != "cpu":
+        print("followme train: the SVM (scikit-learn) fits on the CPU; --device is ignored", file=sys.stderr)
     try:
         config = TrainConfig(
             model=args.model,
@@ -302,7 +316,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         raise BadInputError(str(exc)) from exc
     bar = tqdm_progress(f"{args.model} {args.inputs}")
     try:
-        result = train(args.sessions, config, progress=bar)
+        result = train(args.sessions, config, progress=bar, device=args.device)
     finally:
         bar.close()
     path = save_checkpoint(result, args.out, overwrite=args.overwrite)
