@@ -18,13 +18,14 @@ from recorder.model import Mode
 from recorder.reader import SessionSummary, read_session, read_summary
 
 
-def session_info(path: str | os.PathLike[str]) -> dict[str, Any]:
+def session_info(path: str | os.PathLike[str], summary: SessionSummary | None = None) -> dict[str, Any]:
     """Path, duration, tick count, start/end (ISO 8601, UTC), topics, mode shares, metadata, attachments.
 
     Raises :class:`~recorder.errors.NotMcapError`, :class:`~recorder.errors.TruncatedSessionError`
     (suggesting ``followme recover``) or :class:`~recorder.errors.NotASessionError`.
     """
-    summary = read_summary(path)
+    if summary is None:
+        summary = read_summary(path)
     counts = _mode_counts(summary)
     total = sum(counts.values())
     return {

@@ -17,6 +17,7 @@ import os
 import struct
 from collections.abc import Iterable
 from dataclasses import dataclass, field
+from typing import IO
 
 from mcap.exceptions import McapError
 from mcap.reader import SeekingReader
@@ -94,19 +95,27 @@ def read_summary(path: str | os.PathLike[str]) -> SessionSummary:
     """The session's summary. Raises :class:`TruncatedSessionError` for a file that was not closed."""
     name = os.fspath(path)
     with open(name, "rb") as stream:
-        check_magic(name, stream)
-        if not has_footer(stream):
-            raise TruncatedSessionError(name, "the file has no MCAP footer (the recorder did not close it)")
-        stream.seek(0)
-        try:
-            reader = SeekingReader(stream)
-            header = reader.get_header()
-            summary = reader.get_summary()
-            if summary is None:
-                raise TruncatedSessionError(name, "the file was closed without an MCAP summary section")
-            records = [(m.name, dict(m.metadata)) for m in reader.iter_metadata()]
-        except (McapError, struct.error, UnicodeDecodeError, ValueError) as exc:
-            raise CorruptSessionError(name, f"the MCAP summary cannot be read: {exc}") from exc
+        return read_summary_stream(name, stream, os.path.getsize(name))
+
+
+def read_summary_stream(name: str, stream: IO[bytes], file_size: int) -> SessionSummary:
+    """:func:`read_summary` of a seekable binary stream (a remote object read by ranges, say).
+
+    Only the footer, the summary section and the metadata records are read, wherever the stream is.
+    """
+    check_magic(name, stream)
+    if not has_footer(stream):
+        raise TruncatedSessionError(name, "the file has no MCAP footer (the recorder did not close it)")
+    stream.seek(0)
+    try:
+        reader = SeekingReader(stream)
+        header = reader.get_header()
+        summary = reader.get_summary()
+        if summary is None:
+            raise TruncatedSessionError(name, "the file was closed without an MCAP summary section")
+        records = [(m.name, dict(m.metadata)) for m in reader.iter_metadata()]
+    except (McapError, struct.error, UnicodeDecodeError, ValueError) as exc:
+        raise CorruptSessionError(name, f"the MCAP summary cannot be read: {exc}") from exc
     counts = _channel_counts(name, summary)
     topics = {
         ch.topic: TopicInfo(
@@ -118,7 +127,7 @@ def read_summary(path: str | os.PathLike[str]) -> SessionSummary:
     stats = summary.statistics
     return SessionSummary(
         path=name,
-        file_size=os.path.getsize(name),
+        file_size=file_size,
         profile=header.profile,
         library=header.library,
         start_ns=stats.message_start_time if stats else 0,

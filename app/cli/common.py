@@ -9,6 +9,7 @@ import argparse
 import json
 import math
 import sys
+from pathlib import Path
 from typing import Any
 
 EXIT_OK = 0
@@ -129,6 +130,45 @@ def serve_until_stopped(duration_s: float | None) -> None:
         # otherwise wait until the main thread's lock wait ended by itself.
         while not stop.is_set() and time.monotonic() < end:
             stop.wait(min(0.2, max(0.0, end - time.monotonic())))
+
+
+def path_or_url(text: str) -> Path | str:
+    """A local path, or an ``s3://`` URL kept as text (``Path`` would fold its ``//``)."""
+    return text if text.startswith("s3://") else Path(text)
+
+
+def add_fleet_selection(p: argparse.ArgumentParser) -> None:
+    """``--chair``, ``--since``, ``--min-interventions``: which sessions an ``s3://`` prefix names."""
+    p.add_argument(
+        "--chair",
+        action="append",
+        default=[],
+        metavar="ID",
+        help="s3:// prefixes: only this chair's sessions (repeatable)",
+    )
+    p.add_argument(
+        "--since", default="", metavar="DATE", help="s3:// prefixes: sessions started at or after it"
+    )
+    p.add_argument(
+        "--min-interventions",
+        type=int,
+        default=0,
+        metavar="N",
+        help="s3:// prefixes: sessions with at least N intervention ticks",
+    )
+
+
+def local_session_paths(args: argparse.Namespace, items: list[Path | str]) -> list[Path]:
+    """The sessions as local files: ``s3://`` objects and prefixes fetched through the fleet cache."""
+    if not any(isinstance(i, str) for i in items):
+        return [Path(i) for i in items]
+    from app.fleet.index import IndexFilter
+    from app.fleet.remote import local_sessions
+
+    selection = IndexFilter(
+        tuple(getattr(args, "chair", ())), getattr(args, "since", ""), getattr(args, "min_interventions", 0)
+    )
+    return local_sessions(items, selection)
 
 
 def add_json(parser: argparse.ArgumentParser) -> None:

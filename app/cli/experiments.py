@@ -18,7 +18,9 @@ from app.cli.common import (
     BadInputError,
     add_json,
     emit,
+    local_session_paths,
     non_negative_int,
+    path_or_url,
     positive_float,
     positive_int,
     scenario_list,
@@ -97,8 +99,12 @@ def add_parsers(sub: Any) -> None:
         "over every tick, compared where the human drove) and report the shadow-mode figures: MAE of v and "
         "omega, agreement rate, would-have-intervened events.",
     )
-    sh.add_argument("session", type=Path, metavar="SESSION.mcap")
-    sh.add_argument("--policy", type=Path, required=True, metavar="CKPT")
+    sh.add_argument(
+        "session", type=path_or_url, metavar="SESSION.mcap", help="a file or s3://BUCKET/KEY.mcap"
+    )
+    sh.add_argument(
+        "--policy", type=path_or_url, required=True, metavar="CKPT", help="a folder or s3://…/CKPT"
+    )
     sh.add_argument("--v-tolerance", type=positive_float, default=0.15, metavar="M/S")
     sh.add_argument("--omega-tolerance", type=positive_float, default=0.25, metavar="RAD/S")
     sh.add_argument("--intervene-ticks", type=positive_int, default=25, metavar="N")
@@ -180,8 +186,13 @@ def cmd_shadow(args: argparse.Namespace) -> int:
         omega_tolerance=args.omega_tolerance,
         intervene_ticks=args.intervene_ticks,
     )
-    policy = PolicyController.load(args.policy)
-    arrays = read_session(args.session)
+    if isinstance(args.policy, str):
+        from app.fleet.remote import local_checkpoint
+
+        policy = PolicyController.load(local_checkpoint(args.policy))
+    else:
+        policy = PolicyController.load(args.policy)
+    arrays = read_session(local_session_paths(args, [args.session])[0])
     metrics = shadow_session(arrays, policy, config)
     payload = {"session": str(args.session), "policy": str(args.policy), **metrics.as_dict()}
     if metrics.compared == 0:
@@ -267,6 +278,10 @@ def _hardware_seed(text: str) -> int | str:
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from app.evaluation.runner import BUILTIN_CONTROLLERS, EvaluateConfig, summary_path
 
+    if args.controller.startswith("s3://"):  # a checkpoint in the fleet: fetched once into the cache
+        from app.fleet.remote import local_checkpoint
+
+        args.controller = str(local_checkpoint(args.controller))
     if args.controller not in BUILTIN_CONTROLLERS and not Path(args.controller).is_dir():
         raise BadInputError(
             f"--controller {args.controller!r}: not baseline or expert, and no checkpoint directory there"

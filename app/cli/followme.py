@@ -26,9 +26,12 @@ from app.cli.common import (
     EXIT_FAILURE,
     EXIT_OK,
     BadInputError,
+    add_fleet_selection,
     add_json,
     emit,
+    local_session_paths,
     non_negative_int,
+    path_or_url,
     positive_float,
     positive_int,
 )
@@ -36,6 +39,8 @@ from app.cli.devices import add_parsers as add_device_parsers
 from app.cli.devices import cmd_emulate
 from app.cli.experiments import add_parsers as add_experiment_parsers
 from app.cli.experiments import cmd_dagger, cmd_evaluate, cmd_shadow, cmd_table1, cmd_table2
+from app.cli.fleet import add_parsers as add_fleet_parsers
+from app.cli.fleet import cmd_sync
 from app.cli.interop import add_parsers as add_interop_parsers
 from app.cli.interop import cmd_export, cmd_import
 from app.cli.live import add_parsers as add_live_parsers
@@ -59,6 +64,7 @@ def _build_parser() -> argparse.ArgumentParser:
     add_review_parsers(sub)
     add_device_parsers(sub)
     add_interop_parsers(sub)
+    add_fleet_parsers(sub)
 
     sim = sub.add_parser(
         "simulate",
@@ -128,7 +134,9 @@ def _build_parser() -> argparse.ArgumentParser:
     add_json(sim)
 
     info = sub.add_parser("info", help="summarise a session file (fast: reads the summary only)")
-    info.add_argument("file", type=Path, metavar="FILE.mcap")
+    info.add_argument(
+        "file", type=path_or_url, metavar="FILE.mcap", help="a session file, or s3://BUCKET/KEY.mcap"
+    )
     add_json(info)
 
     tr = sub.add_parser(
@@ -138,7 +146,14 @@ def _build_parser() -> argparse.ArgumentParser:
         "shadow, interventions); prints train and test MSE and what the demonstrations cover (with a "
         "warning for each gap), and writes a checkpoint directory.",
     )
-    tr.add_argument("sessions", type=Path, nargs="+", metavar="SESSION.mcap")
+    tr.add_argument(
+        "sessions",
+        type=path_or_url,
+        nargs="+",
+        metavar="SESSION.mcap",
+        help="session files, s3://BUCKET/KEY.mcap objects or s3://BUCKET/PREFIX fleets (their index)",
+    )
+    add_fleet_selection(tr)
     tr.add_argument("--model", choices=["mlp", "lstm", "svm"], default="lstm")
     tr.add_argument("--inputs", choices=["R", "A", "RA"], default="RA", help="R: ranges, A: angles, RA: both")
     tr.add_argument("--out", type=Path, required=True, metavar="CKPT", help="checkpoint directory to write")
@@ -271,7 +286,15 @@ def _simulate_policy(args: argparse.Namespace) -> dict[str, Any]:
 def _cmd_info(args: argparse.Namespace) -> int:
     from recorder.info import format_info, session_info
 
-    info = session_info(args.file)
+    if isinstance(args.file, str):  # s3://: the summary by range requests, not the whole file
+        from app.fleet.remote import open_ranged
+        from recorder.reader import read_summary_stream
+
+        stream, raw = open_ranged(args.file)
+        info = session_info(args.file, read_summary_stream(args.file, stream, raw.size))
+        info["transfer"] = {"range_requests": raw.requests, "bytes_read": raw.bytes_read}
+    else:
+        info = session_info(args.file)
     emit(args, info, format_info(info))
     return EXIT_OK
 
@@ -314,9 +337,14 @@ def _cmd_train(args: argparse.Namespace) -> int:
         )
     except ValueError as exc:
         raise BadInputError(str(exc)) from exc
+    sessions = local_session_paths(args, args.sessions)
+    if not sessions:
+        raise BadInputError(
+            "no sessions: the fleet index lists none that match --chair/--since/--min-interventions"
+        )
     bar = tqdm_progress(f"{args.model} {args.inputs}")
     try:
-        result = train(args.sessions, config, progress=bar, device=args.device)
+        result = train(sessions, config, progress=bar, device=args.device)
     finally:
         bar.close()
     path = save_checkpoint(result, args.out, overwrite=args.overwrite)
@@ -357,6 +385,7 @@ _COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
     "emulate": cmd_emulate,
     "import": cmd_import,
     "export": cmd_export,
+    "sync": cmd_sync,
 }
 
 

@@ -7,7 +7,15 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from app.cli.common import EXIT_OK, BadInputError, add_json, emit
+from app.cli.common import (
+    EXIT_OK,
+    BadInputError,
+    add_fleet_selection,
+    add_json,
+    emit,
+    local_session_paths,
+    path_or_url,
+)
 
 
 def add_parsers(sub: Any) -> None:
@@ -35,7 +43,14 @@ def add_parsers(sub: Any) -> None:
         "the 3D scene added, to open with docs/foxglove/followme-layout.json) or csv (one file per "
         "session).",
     )
-    exp.add_argument("sessions", nargs="+", type=Path, metavar="SESSION.mcap")
+    exp.add_argument(
+        "sessions",
+        nargs="+",
+        type=path_or_url,
+        metavar="SESSION.mcap",
+        help="session files, s3://BUCKET/KEY.mcap objects or s3://BUCKET/PREFIX fleets (their index)",
+    )
+    add_fleet_selection(exp)
     exp.add_argument("--format", required=True, choices=("lerobot", "rosbag2", "foxglove", "csv"))
     exp.add_argument(
         "--out",
@@ -63,6 +78,11 @@ def cmd_export(args: argparse.Namespace) -> int:
     from app.interop.export import export
     from app.interop.lerobot import LeRobotDatasetError
 
+    args.sessions = local_session_paths(args, args.sessions)
+    if not args.sessions:
+        raise BadInputError(
+            "no sessions: the fleet index lists none that match --chair/--since/--min-interventions"
+        )
     missing = [str(s) for s in args.sessions if not s.is_file()]
     if missing:
         raise BadInputError(f"no such session file: {', '.join(missing)}")

@@ -15,6 +15,7 @@ from app.cli.common import (
     add_json,
     add_serve_arguments,
     emit,
+    path_or_url,
     positive_float,
     serve_until_stopped,
 )
@@ -27,7 +28,13 @@ def add_parsers(sub: Any) -> None:
         description="Serve the session review UI over a folder of sessions (or the files given). "
         "With --list, print the library and exit. Ctrl-C stops.",
     )
-    review.add_argument("sources", nargs="+", type=Path, metavar="DIR_OR_FILE")
+    review.add_argument(
+        "sources",
+        nargs="+",
+        type=path_or_url,
+        metavar="DIR_OR_FILE",
+        help="folders, session files, or s3://BUCKET/PREFIX fleets (listed from their index alone)",
+    )
     add_serve_arguments(review, default_port=8090)
     review.add_argument(
         "--list", action="store_true", help="print the library (sessions and bad files) and exit"
@@ -48,8 +55,8 @@ def add_parsers(sub: Any) -> None:
     add_json(compare)
 
 
-def _check_sources(sources: list[Path]) -> None:
-    missing = [str(s) for s in sources if not s.exists()]
+def _check_sources(sources: list[Path | str]) -> None:
+    missing = [str(s) for s in sources if isinstance(s, Path) and not s.exists()]
     if missing:
         raise BadInputError(f"no such file or folder: {', '.join(missing)}")
 

@@ -19,7 +19,7 @@ from typing import Any
 SCHEME = "s3://"
 
 
-class ObjectStoreError(RuntimeError):
+class ObjectStoreError(OSError):
     """The object store refused or failed (the message names the bucket, key and the server's reason)."""
 
 

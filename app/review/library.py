@@ -118,16 +118,24 @@ def list_entry(path: str | os.PathLike[str]) -> LibraryEntry:
 def scan_library(sources: Iterable[str | os.PathLike[str]]) -> list[LibraryEntry]:
     """Every ``.mcap`` in the given folders (not their subfolders) and files, oldest first.
 
+    An ``s3://BUCKET/PREFIX`` source lists the sessions of that fleet's index, from the index alone
+    (nothing is downloaded until a session is opened: :func:`app.fleet.remote.library_entries`).
     Sessions sort by their first tick; files that cannot be listed come last, by name.
     """
     paths: list[Path] = []
+    remote: list[LibraryEntry] = []
     for source in sources:
+        if isinstance(source, str) and source.startswith("s3://"):
+            from app.fleet.remote import library_entries
+
+            remote += library_entries(source)
+            continue
         path = Path(source)
         if path.is_dir():
             paths.extend(sorted(p for p in path.glob("*.mcap") if p.is_file()))
         else:
             paths.append(path)
-    entries = [list_entry(p) for p in dict.fromkeys(paths)]
+    entries = [list_entry(p) for p in dict.fromkeys(paths)] + remote
     return sorted(entries, key=lambda e: (not e.ok, e.start or "", e.path))
 
 

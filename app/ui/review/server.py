@@ -106,6 +106,10 @@ class ReviewUI:
         """Open ``path`` in the player; returns why not (``None``: opened)."""
         with self._open_lock:
             try:
+                if path.startswith("s3://"):  # a fleet's session: fetched once into the local cache
+                    from app.fleet.remote import local_sessions
+
+                    path = str(local_sessions([path])[0])
                 review = open_review(path)
             except (SessionError, LabelsError) as exc:
                 return str(exc)
