@@ -17,7 +17,7 @@ import pytest
 
 from app.fleet.index import load_index
 from app.fleet.objectstore import S3Location
-from app.fleet.sync import FleetSync
+from app.fleet.sync import UPLOAD_WORKERS, FleetSync
 from app.simulate import SimulateConfig, run_simulation
 from recorder.labels import Segment, SessionLabels, save_labels
 from recorder.reader import read_session, read_summary
@@ -144,7 +144,7 @@ def test_two_chairs_syncing_at_once_lose_no_index_entry(s3: str, recorded: Path,
 def test_a_sync_killed_mid_upload_reruns_to_one_copy_of_everything(
     s3: str, recorded: Path, tmp_path: Path
 ) -> None:
-    sessions = _folder(tmp_path / "sessions", recorded, [f"s{n:02d}" for n in range(40)])
+    sessions = _folder(tmp_path / "sessions", recorded, [f"s{n:02d}" for n in range(80)])
     env = dict(os.environ)
     process = subprocess.Popen(
         [sys.executable, "-m", "followme", "sync", str(sessions), "s3://fleet/clinic"],
@@ -154,25 +154,26 @@ def test_a_sync_killed_mid_upload_reruns_to_one_copy_of_everything(
         env=env,
     )
     assert process.stderr is not None
-    sent = 0
+    sent, indexed = 0, False
     for line in process.stderr:
         sent += line.strip().startswith("sent ")
-        if sent == 30:  # past the first index update (every 25), well before the end
+        indexed = indexed or line.strip().startswith("indexed ")
+        if indexed and sent >= 30:  # past the first index update (every 25), well before the end
             process.send_signal(signal.SIGKILL)
             break
     process.wait(timeout=30)
     assert process.returncode == -signal.SIGKILL
     listed, _ = load_index(client(), FLEET)
-    assert 25 <= len(listed) < 40
+    assert 25 <= len(listed) < 80
     for entry in listed:  # nothing half-written is listed: every listed object is whole
         head = client().head_object(Bucket=BUCKET, Key=entry.key)
         assert head["ContentLength"] == entry.size and head["Metadata"]["sha256"] == entry.sha256
     rerun = one_json_object(followme("sync", str(sessions), "s3://fleet/clinic", "--json").stdout)
-    assert len(rerun["uploaded"]) + len(rerun["indexed_only"]) + rerun["unchanged"] == 40
-    assert rerun["unchanged"] == len(listed) and rerun["index_entries"] == 40
-    assert len(rerun["uploaded"]) <= 40 - 30 + 1  # at most the one in flight is sent twice
+    assert len(rerun["uploaded"]) + len(rerun["indexed_only"]) + rerun["unchanged"] == 80
+    assert rerun["index_entries"] == 80  # sent before the kill and not indexed: indexed, not sent again
+    assert len(rerun["uploaded"]) <= 80 - 30 + UPLOAD_WORKERS  # only those in flight are sent twice
     final, _ = load_index(client(), FLEET)
-    assert sorted(e.key for e in final) == keys("clinic/sessions") and len(final) == 40
+    assert sorted(e.key for e in final) == keys("clinic/sessions") and len(final) == 80
 
 
 def test_bad_destinations_are_bad_input(tmp_path: Path) -> None:

@@ -55,8 +55,8 @@ def cmd_sync(args: argparse.Namespace) -> int:
     if policies is not None and not policies.is_dir():
         raise BadInputError(f"--policies {policies}: no such folder")
 
-    def say(name: str) -> None:
-        print(f"  sent {name}", file=sys.stderr, flush=True)
+    def say(text: str) -> None:
+        print(f"  {text}", file=sys.stderr, flush=True)
 
     client = s3_client(args.endpoint)  # an ObjectStoreError below is exit 1, with its reason
     report = FleetSync(

@@ -30,8 +30,10 @@ import hashlib
 import json
 import socket
 import tempfile
+import threading
 import time
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -48,6 +50,8 @@ INDEX_BATCH = 25
 """Sessions uploaded between two index updates (a killed sync loses at most this many entries, and
 the next sync indexes them without sending them again)."""
 HASH_BLOCK = 4 * 1024 * 1024
+UPLOAD_WORKERS = 8
+"""Sessions synced at once: each is mostly waiting on the network (hashing and summaries are quick)."""
 
 
 def sha256_file(path: Path) -> str:
@@ -92,15 +96,18 @@ class HashCache:
             self._data = {}
         self._data.setdefault("hashes", {})
         self._data.setdefault("sent", {})
+        self._lock = threading.Lock()  # sync workers hash and mark files at once
 
     def sha256(self, path: Path) -> str:
         stat = path.stat()
         stamp = [stat.st_size, stat.st_mtime_ns]
-        known = self._data["hashes"].get(str(path))
+        with self._lock:
+            known = self._data["hashes"].get(str(path))
         if known is not None and known[:2] == stamp:
             return str(known[2])
         digest = sha256_file(path)
-        self._data["hashes"][str(path)] = [*stamp, digest]
+        with self._lock:
+            self._data["hashes"][str(path)] = [*stamp, digest]
         return digest
 
     def sent(self, destination: str, key: str) -> str:
@@ -108,11 +115,14 @@ class HashCache:
         return str(self._data["sent"].get(destination, {}).get(key, ""))
 
     def mark_sent(self, destination: str, key: str, local_sha: str) -> None:
-        self._data["sent"].setdefault(destination, {})[key] = local_sha
+        with self._lock:
+            self._data["sent"].setdefault(destination, {})[key] = local_sha
 
     def save(self) -> None:
         tmp = self.path.with_name(self.path.name + ".tmp")
-        tmp.write_text(json.dumps(self._data, indent=1))
+        with self._lock:
+            text = json.dumps(self._data, indent=1)
+        tmp.write_text(text)
         tmp.replace(self.path)
 
 
@@ -129,6 +139,7 @@ class FleetSync:
         delete: bool = False,
         progress: Callable[[str], None] | None = None,
         index_batch: int = INDEX_BATCH,
+        workers: int = UPLOAD_WORKERS,
     ) -> None:
         if not sessions.is_dir():
             raise FileNotFoundError(f"{sessions}: no such sessions folder")
@@ -139,6 +150,8 @@ class FleetSync:
         self.delete = delete
         self.progress = progress or (lambda _text: None)
         self.index_batch = max(1, index_batch)
+        self.workers = max(1, workers)
+        self._stale: dict[str, list[str]] = {}
         self.origin = f"{socket.gethostname()}:{sessions.resolve()}"
         self.cache = HashCache(sessions)
         self.report = SyncReport(location.url())
@@ -154,10 +167,15 @@ class FleetSync:
         by_key = {e.key: e for e in entries}
         by_origin_name = {(e.origin, Path(e.key).name): e for e in entries}
         files = sorted(p for p in self.sessions.glob("*.mcap") if p.is_file())
-        for path in files:
-            self._session(path, by_key, by_origin_name)
-            if len(self._pending) >= self.index_batch:
-                self._flush()
+        self._stale = self._stale_uploads()
+        with ThreadPoolExecutor(self.workers, thread_name_prefix="followme-sync") as pool:
+            futures = [pool.submit(self._session, path, by_key, by_origin_name) for path in files]
+            for future in as_completed(futures):
+                entry = future.result()
+                if entry is not None:
+                    self._pending.append(entry)
+                if len(self._pending) >= self.index_batch:
+                    self._flush()
         self._flush()
         if self.policies is not None and self.policies.is_dir():
             self._policies(self.policies)
@@ -173,21 +191,21 @@ class FleetSync:
 
     def _session(
         self, path: Path, by_key: dict[str, FleetEntry], by_origin_name: dict[tuple[str, str], FleetEntry]
-    ) -> None:
+    ) -> FleetEntry | None:
+        """Sync one session (on a worker thread); its index entry when the index must change."""
         recent = time.time() - path.stat().st_mtime < BEING_WRITTEN_S
         if being_recorded(path) or (recent and not _closed(path)):
             self.report.recording.append(str(path))
-            return
+            return None
         local_sha = self.cache.sha256(path)
         known = by_origin_name.get((self.origin, path.name))
         labels = labels_path(path)
         labels_sha = self.cache.sha256(labels) if labels.is_file() else ""
         if known is not None and self.cache.sent(self.location.url(), known.key) == local_sha:
             if labels_sha != known.labels_sha256:
-                self._pending.append(self._labels(known, labels, labels_sha))
-            else:
-                self.report.unchanged += 1
-            return
+                return self._labels(known, labels, labels_sha)
+            self.report.unchanged += 1
+            return None
         entry = list_entry(path)
         if entry.status == "truncated":
             with tempfile.TemporaryDirectory(prefix="followme-sync-") as tmp:
@@ -196,15 +214,14 @@ class FleetSync:
                 copy = Path(tmp) / path.name
                 recover(path, copy)
                 recovered = list_entry(copy)
-                self._upload_session(path, copy, recovered, local_sha, by_key, recovered=True)
+                synced = self._upload_session(path, copy, recovered, local_sha, by_key, recovered=True)
             self.report.recovered.append(str(path))
         elif entry.ok:
-            self._upload_session(path, path, entry, local_sha, by_key, recovered=False)
+            synced = self._upload_session(path, path, entry, local_sha, by_key, recovered=False)
         else:
             self.report.skipped.append({"session": str(path), "reason": entry.reason or entry.status})
-            return
-        if labels_sha:
-            self._pending[-1] = self._labels(self._pending[-1], labels, labels_sha)
+            return None
+        return self._labels(synced, labels, labels_sha)
 
     def _upload_session(
         self,
@@ -215,7 +232,7 @@ class FleetSync:
         by_key: dict[str, FleetEntry],
         *,
         recovered: bool,
-    ) -> None:
+    ) -> FleetEntry:
         sha = local_sha if upload == source else sha256_file(upload)
         chair = entry.chair_id or "unknown"
         key = self.location.key("sessions", chair, source.name)
@@ -229,28 +246,26 @@ class FleetSync:
             self._put_file(upload, key, sha, tags)
             self.report.uploaded.append(str(source))
         self.cache.mark_sent(self.location.url(), key, local_sha)
-        self._pending.append(
-            FleetEntry(
-                key=key,
-                chair_id=chair,
-                name=entry.name,
-                sha256=sha,
-                size=upload.stat().st_size,
-                start=entry.start,
-                duration_s=entry.duration_s,
-                ticks=entry.ticks,
-                modes=entry.modes,
-                intervention_ticks=entry.intervention_ticks or 0,
-                events=entry.events,
-                labels=entry.labels,
-                recovered=recovered,
-                source=entry.source,
-                policy=entry.policy,
-                origin=self.origin,
-                synced_at=utc_now_iso(),
-            )
+        self.progress(f"sent {source.name}")
+        return FleetEntry(
+            key=key,
+            chair_id=chair,
+            name=entry.name,
+            sha256=sha,
+            size=upload.stat().st_size,
+            start=entry.start,
+            duration_s=entry.duration_s,
+            ticks=entry.ticks,
+            modes=entry.modes,
+            intervention_ticks=entry.intervention_ticks or 0,
+            events=entry.events,
+            labels=entry.labels,
+            recovered=recovered,
+            source=entry.source,
+            policy=entry.policy,
+            origin=self.origin,
+            synced_at=utc_now_iso(),
         )
-        self.progress(source.name)
 
     def _labels(self, entry: FleetEntry, labels: Path, labels_sha: str) -> FleetEntry:
         if not labels_sha:
@@ -270,6 +285,7 @@ class FleetSync:
         if self._pending:
             update_index(self.client, self.location, self._pending)
             self.cache.save()
+            self.progress(f"indexed {len(self._pending)} sessions")
             self._pending = []
 
     # -- policies and deletion -------------------------------------------------------------------------
@@ -307,15 +323,24 @@ class FleetSync:
             raise ObjectStoreError(error_text(exc, f"cannot read {self.location.url(key)}")) from exc
         return str(head.get("Metadata", {}).get("sha256", ""))
 
+    def _stale_uploads(self) -> dict[str, list[str]]:
+        """Multipart uploads left unfinished under the prefix (a killed sync's), by key."""
+        stale: dict[str, list[str]] = {}
+        pages = self.client.get_paginator("list_multipart_uploads").paginate(
+            Bucket=self.location.bucket, Prefix=self.location.key()
+        )
+        for page in pages:
+            for upload in page.get("Uploads", []):
+                stale.setdefault(upload["Key"], []).append(upload["UploadId"])
+        return stale
+
     def _put_file(self, path: Path, key: str, sha: str, metadata: dict[str, str]) -> None:
         from boto3.s3.transfer import TransferConfig
 
         bucket = self.location.bucket
         try:
-            stale = self.client.list_multipart_uploads(Bucket=bucket, Prefix=key).get("Uploads", [])
-            for upload in stale:  # parts a killed sync left: never visible, but they cost storage
-                if upload["Key"] == key:
-                    self.client.abort_multipart_upload(Bucket=bucket, Key=key, UploadId=upload["UploadId"])
+            for upload_id in self._stale.pop(key, []):  # never visible, but they cost storage
+                self.client.abort_multipart_upload(Bucket=bucket, Key=key, UploadId=upload_id)
             self.client.upload_file(
                 str(path),
                 bucket,
