@@ -10,7 +10,9 @@ turns a study that lost tasks into the output every command gives then: the fail
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib.util
+import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import TYPE_CHECKING, Any
@@ -82,16 +84,18 @@ def study_runner(args: argparse.Namespace, workers: int = 1, unit: str = "run") 
     except ValueError as exc:
         raise BadInputError(str(exc)) from exc
     progress = StderrProgress(unit=unit)
-    try:
-        runner = open_runner(settings, progress)
-    except ConnectionError as exc:
-        progress.close()
-        raise BadInputError(str(exc)) from exc
-    try:
+    # Ray prints its workers' output and its own notices (a task retried) on the driver's stdout: send
+    # them to stderr while the study runs, so that --json's object is all that stdout gets.
+    with contextlib.ExitStack() as stack:
+        if ray is not None:
+            stack.enter_context(contextlib.redirect_stdout(sys.stderr))
+        stack.callback(progress.close)
+        try:
+            runner = open_runner(settings, progress)
+        except ConnectionError as exc:
+            raise BadInputError(str(exc)) from exc
+        stack.callback(runner.close)
         yield runner
-    finally:
-        runner.close()
-        progress.close()
 
 
 def expect(runner: TaskRunner, tasks: int) -> None:

@@ -3,8 +3,9 @@
 Ray is an optional extra (``pip install -e '.[fleet]'``); nothing imports it unless ``--ray`` is given.
 
 - ``auto`` starts a Ray of this machine's own (``ray.init(address="local")``: a new instance even if
-  another one runs here, on 127.0.0.1, with every core, no dashboard, Ray's own messages at warning
-  level on stderr) and stops it when the study ends.
+  another one runs here, with every core, no dashboard, Ray's own messages at warning level on stderr)
+  and stops it when the study ends. Its ports are on this machine's address (Ray on Linux resolves
+  127.0.0.1 to the routable address and has no loopback-only mode); nothing else joins it.
 - ``ray://HOST:10001`` (Ray Client) or ``HOST:6379`` (the head's GCS, from a machine in the cluster)
   connects to a cluster someone started with ``ray start --head``; the study disconnects at the end and
   leaves the cluster running. Its workers need followme and its dependencies installed, or the code
@@ -64,7 +65,6 @@ def connect(settings: RunnerSettings) -> RayStartup:
                 address="local",
                 num_cpus=os.cpu_count() or 1,
                 include_dashboard=False,
-                _node_ip_address="127.0.0.1",
                 **common,
             )
         else:
