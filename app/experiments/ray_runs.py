@@ -63,7 +63,7 @@ def connect(settings: RunnerSettings) -> RayStartup:
         if local:
             ray.init(
                 address="local",
-                num_cpus=os.cpu_count() or 1,
+                num_cpus=settings.cpus or os.cpu_count() or 1,
                 include_dashboard=False,
                 **common,
             )

@@ -124,9 +124,11 @@ class RunnerSettings:
     """Attempts after the first before a task counts as failed."""
     working_dir: str | None = None
     """Ray only: a folder shipped to the cluster's workers as their ``runtime_env`` working_dir."""
+    cpus: int | None = None
+    """``ray="auto"`` only: the local Ray's CPUs (``None``: every core of this machine)."""
 
     def __post_init__(self) -> None:
-        if self.workers < 1 or self.threads_per_task < 1 or self.retries < 0:
+        if self.workers < 1 or self.threads_per_task < 1 or self.retries < 0 or (self.cpus or 1) < 1:
             raise ValueError("workers and threads per task must be >= 1, retries >= 0")
         if self.ray is not None and not self.ray.strip():
             raise ValueError("--ray needs auto or an address (ray://HOST:10001 or HOST:6379)")
