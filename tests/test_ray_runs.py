@@ -120,7 +120,7 @@ def test_table2_on_ray_matches_the_serial_table(tmp_path: Path) -> None:
     serial = run_table2(config(tmp_path / "serial"))
     with RayRunner(RunnerSettings(ray="auto")) as runner:
         assert ray.is_initialized()
-        [node] = ray.nodes()  # a Ray of this machine's own: one node, every core
+        [node] = ray.nodes()  # type: ignore[no-untyped-call]  # a local Ray: one node, every core
         assert node["Alive"] and node["Resources"]["CPU"] == os.cpu_count()
         on_ray = run_table2(config(tmp_path / "ray"), runner)
         assert set(runner.seconds) == {"train", "drive"}
