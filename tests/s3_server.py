@@ -7,6 +7,10 @@ exactly as a user's shell would point them at MinIO or a lab's server; nothing i
 from __future__ import annotations
 
 import os
+import socket
+import subprocess
+import sys
+import time
 import urllib.request
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -16,14 +20,57 @@ BUCKET = "fleet"
 
 
 @contextmanager
-def s3_server() -> Iterator[str]:
-    """Serve S3 on 127.0.0.1; yields the endpoint URL, with the AWS environment set to reach it."""
+def s3_server(own_process: bool = False) -> Iterator[str]:
+    """Serve S3 on 127.0.0.1; yields the endpoint URL, with the AWS environment set to reach it.
+
+    ``own_process``: moto in a process of its own (``python -m moto.server``), so that its request
+    handling does not share this process's interpreter lock (what a benchmark of a client needs).
+    """
+    if own_process:
+        with _moto_process() as endpoint, _environment(endpoint):
+            yield endpoint
+        return
     from moto.server import ThreadedMotoServer
 
     server = ThreadedMotoServer(ip_address="127.0.0.1", port=0, verbose=False)
     server.start()
     host, port = server.get_host_and_port()
-    endpoint = f"http://{host}:{port}"
+    try:
+        with _environment(f"http://{host}:{port}") as endpoint:
+            yield endpoint
+    finally:
+        server.stop()
+
+
+@contextmanager
+def _moto_process() -> Iterator[str]:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    process = subprocess.Popen(
+        [sys.executable, "-m", "moto.server", "-H", "127.0.0.1", "-p", str(port)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    endpoint = f"http://127.0.0.1:{port}"
+    try:
+        deadline = time.monotonic() + 30
+        while True:
+            try:
+                urllib.request.urlopen(f"{endpoint}/moto-api/", timeout=1)
+                break
+            except OSError:
+                if time.monotonic() > deadline or process.poll() is not None:
+                    raise RuntimeError("moto's server did not start") from None
+                time.sleep(0.1)
+        yield endpoint
+    finally:
+        process.terminate()
+        process.wait(timeout=10)
+
+
+@contextmanager
+def _environment(endpoint: str) -> Iterator[str]:
     saved = {k: os.environ.get(k) for k in _ENV}
     os.environ.update(
         {
@@ -36,7 +83,7 @@ def s3_server() -> Iterator[str]:
         }
     )
     try:
-        # moto keeps its buckets in this process's memory, across servers: start from nothing
+        # moto keeps its buckets in its process's memory, across servers: start from nothing
         urllib.request.urlopen(
             urllib.request.Request(f"{endpoint}/moto-api/reset", method="POST"), timeout=10
         )
@@ -48,7 +95,6 @@ def s3_server() -> Iterator[str]:
                 os.environ.pop(key, None)
             else:
                 os.environ[key] = value
-        server.stop()
 
 
 _ENV = (

@@ -152,6 +152,9 @@ class FleetSync:
         self.index_batch = max(1, index_batch)
         self.workers = max(1, workers)
         self._stale: dict[str, list[str]] = {}
+        self._existing: set[str] = set()
+        self._transfer_lock = threading.Lock()
+        self._transfer_manager: Any = None
         self.origin = f"{socket.gethostname()}:{sessions.resolve()}"
         self.cache = HashCache(sessions)
         self.report = SyncReport(location.url())
@@ -168,6 +171,7 @@ class FleetSync:
         by_origin_name = {(e.origin, Path(e.key).name): e for e in entries}
         files = sorted(p for p in self.sessions.glob("*.mcap") if p.is_file())
         self._stale = self._stale_uploads()
+        self._existing = self._listed_keys()
         with ThreadPoolExecutor(self.workers, thread_name_prefix="followme-sync") as pool:
             futures = [pool.submit(self._session, path, by_key, by_origin_name) for path in files]
             for future in as_completed(futures):
@@ -239,7 +243,7 @@ class FleetSync:
         other = by_key.get(key)
         if other is not None and other.origin != self.origin and other.sha256 != sha:
             key = self.location.key("sessions", chair, f"{source.stem}-{sha[:8]}{source.suffix}")
-        if self._object_sha(key) == sha:
+        if key in self._existing and self._object_sha(key) == sha:
             self.report.indexed_only.append(str(source))
         else:
             tags = {"followme-chair": chair, "followme-recovered": str(recovered).lower()}
@@ -323,6 +327,23 @@ class FleetSync:
             raise ObjectStoreError(error_text(exc, f"cannot read {self.location.url(key)}")) from exc
         return str(head.get("Metadata", {}).get("sha256", ""))
 
+    def _listed_keys(self) -> set[str]:
+        """The session objects already under the prefix (one listing: no ``HEAD`` for new keys)."""
+        keys: set[str] = set()
+        pages = self.client.get_paginator("list_objects_v2").paginate(
+            Bucket=self.location.bucket, Prefix=self.location.key("sessions") + "/"
+        )
+        for page in pages:
+            keys.update(item["Key"] for item in page.get("Contents", []))
+        return keys
+
+    def _transfer(self) -> Any:
+        """One transfer manager for the whole sync (its threads shared by every upload)."""
+        with self._transfer_lock:
+            if self._transfer_manager is None:
+                self._transfer_manager = shared_transfer(self.client, self.workers)
+            return self._transfer_manager
+
     def _stale_uploads(self) -> dict[str, list[str]]:
         """Multipart uploads left unfinished under the prefix (a killed sync's), by key."""
         stale: dict[str, list[str]] = {}
@@ -335,18 +356,12 @@ class FleetSync:
         return stale
 
     def _put_file(self, path: Path, key: str, sha: str, metadata: dict[str, str]) -> None:
-        from boto3.s3.transfer import TransferConfig
-
         bucket = self.location.bucket
         try:
             for upload_id in self._stale.pop(key, []):  # never visible, but they cost storage
                 self.client.abort_multipart_upload(Bucket=bucket, Key=key, UploadId=upload_id)
-            self.client.upload_file(
-                str(path),
-                bucket,
-                key,
-                ExtraArgs={"Metadata": {"sha256": sha, **metadata}},
-                Config=TransferConfig(multipart_threshold=16 * 1024 * 1024, max_concurrency=4),
+            self._transfer().upload_file(
+                str(path), bucket, key, extra_args={"Metadata": {"sha256": sha, **metadata}}
             )
         except ObjectStoreError:
             raise
@@ -359,6 +374,14 @@ class FleetSync:
 def entry_session_path(labels: Path) -> Path:
     """The session a labels sidecar belongs to (``NAME.labels.json`` → ``NAME.mcap``)."""
     return labels.with_name(labels.name.removesuffix(LABELS_SUFFIX) + ".mcap")
+
+
+def shared_transfer(client: Any, concurrency: int) -> Any:
+    """boto3's ``S3Transfer`` with room for ``concurrency`` uploads at once (multipart past 16 MB)."""
+    from boto3.s3.transfer import S3Transfer, TransferConfig
+
+    config = TransferConfig(multipart_threshold=16 * 1024 * 1024, max_concurrency=concurrency)
+    return S3Transfer(client, config)
 
 
 def _closed(path: Path) -> bool:
@@ -379,4 +402,12 @@ def _chair_of_folder(sessions: Path) -> str:
     return "unknown"
 
 
-__all__ = ["STATE_NAME", "FleetSync", "HashCache", "SyncReport", "sha256_file"]
+__all__ = [
+    "STATE_NAME",
+    "UPLOAD_WORKERS",
+    "FleetSync",
+    "HashCache",
+    "SyncReport",
+    "sha256_file",
+    "shared_transfer",
+]
