@@ -144,36 +144,35 @@ def test_two_chairs_syncing_at_once_lose_no_index_entry(s3: str, recorded: Path,
 def test_a_sync_killed_mid_upload_reruns_to_one_copy_of_everything(
     s3: str, recorded: Path, tmp_path: Path
 ) -> None:
-    sessions = _folder(tmp_path / "sessions", recorded, [f"s{n:02d}" for n in range(80)])
+    sessions = _folder(tmp_path / "sessions", recorded, [f"s{n:03d}" for n in range(200)])
     env = dict(os.environ)
     process = subprocess.Popen(
-        [sys.executable, "-m", "followme", "sync", str(sessions), "s3://fleet/clinic"],
+        [sys.executable, "-m", "followme", "sync", str(sessions), "s3://fleet/clinic", "--index-every", "25"],
         stderr=subprocess.PIPE,
         stdout=subprocess.DEVNULL,
         text=True,
         env=env,
     )
     assert process.stderr is not None
-    sent, indexed = 0, False
+    sent = 0
     for line in process.stderr:
         sent += line.strip().startswith("sent ")
-        indexed = indexed or line.strip().startswith("indexed ")
-        if indexed and sent >= 30:  # past the first index update (every 25), well before the end
+        if line.strip().startswith("indexed "):  # the first index update (every 25), well before the end
             process.send_signal(signal.SIGKILL)
             break
     process.wait(timeout=30)
     assert process.returncode == -signal.SIGKILL
     listed, _ = load_index(client(), FLEET)
-    assert 25 <= len(listed) < 80
+    assert 25 <= len(listed) < 200
     for entry in listed:  # nothing half-written is listed: every listed object is whole
         head = client().head_object(Bucket=BUCKET, Key=entry.key)
         assert head["ContentLength"] == entry.size and head["Metadata"]["sha256"] == entry.sha256
     rerun = one_json_object(followme("sync", str(sessions), "s3://fleet/clinic", "--json").stdout)
-    assert len(rerun["uploaded"]) + len(rerun["indexed_only"]) + rerun["unchanged"] == 80
-    assert rerun["index_entries"] == 80  # sent before the kill and not indexed: indexed, not sent again
-    assert len(rerun["uploaded"]) <= 80 - 30 + UPLOAD_WORKERS  # only those in flight are sent twice
+    assert len(rerun["uploaded"]) + len(rerun["indexed_only"]) + rerun["unchanged"] == 200
+    assert rerun["index_entries"] == 200  # sent before the kill and not indexed: indexed, not sent again
+    assert len(rerun["uploaded"]) <= 200 - sent + UPLOAD_WORKERS  # only those in flight are sent twice
     final, _ = load_index(client(), FLEET)
-    assert sorted(e.key for e in final) == keys("clinic/sessions") and len(final) == 80
+    assert sorted(e.key for e in final) == keys("clinic/sessions") and len(final) == 200
 
 
 def test_bad_destinations_are_bad_input(tmp_path: Path) -> None:

@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from app.cli.common import EXIT_OK, BadInputError, add_json, emit
+from app.cli.common import EXIT_OK, BadInputError, add_json, emit, positive_int
 
 
 def add_parsers(sub: Any) -> None:
@@ -30,6 +30,13 @@ def add_parsers(sub: Any) -> None:
         default=None,
         metavar="DIR",
         help="the policies registry to sync too (default: a 'policies' folder beside SESSIONS_DIR, if any)",
+    )
+    sy.add_argument(
+        "--index-every",
+        type=positive_int,
+        default=None,
+        metavar="N",
+        help="sessions sent between two updates of the fleet index (default 100)",
     )
     sy.add_argument(
         "--delete",

@@ -46,9 +46,10 @@ from recorder.metadata import utc_now_iso
 from recorder.writer import being_recorded
 
 STATE_NAME = ".followme-sync.json"
-INDEX_BATCH = 25
-"""Sessions uploaded between two index updates (a killed sync loses at most this many entries, and
-the next sync indexes them without sending them again)."""
+INDEX_BATCH = 100
+"""Sessions uploaded between two index updates (``--index-every``). A killed sync's uploads past the
+last update are indexed by the next sync without being sent again; each update reads and writes the
+whole index (5.8 MB for 10,000 sessions), so it is not done per session."""
 HASH_BLOCK = 4 * 1024 * 1024
 UPLOAD_WORKERS = 8
 """Sessions synced at once: each is mostly waiting on the network (hashing and summaries are quick)."""
