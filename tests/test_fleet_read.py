@@ -110,3 +110,22 @@ def test_the_cache_serves_repeats_and_stays_within_its_bound(fleet: Path, tmp_pa
     assert cache.downloads == 2 and not first.exists()  # a, least recently used, made room for b
     assert sum(p.stat().st_size for p in (tmp_path / "bounded").iterdir()) <= size * 1.5
     shutil.rmtree(tmp_path / "bounded")
+
+
+def test_evaluate_fetches_a_remote_checkpoint_in_the_run_itself(fleet: Path, tmp_path: Path) -> None:
+    args = ("--scenario", "line", "--seeds", "0", "--duration", "8", "--no-figures", "--json")
+    remote = followme(
+        "evaluate", "--controller", "s3://fleet/clinic/policies/sim/ck", "--out", str(tmp_path / "r"), *args
+    )
+    local = followme(
+        "evaluate", "--controller", str(tmp_path / "policies" / "ck"), "--out", str(tmp_path / "l"), *args
+    )
+    assert remote.returncode == 0 and local.returncode == 0, remote.stderr
+    a, b = one_json_object(remote.stdout), one_json_object(local.stdout)
+    figures = [{k: v for k, v in run.items() if k != "session"} for run in (a["seeds"][0], b["seeds"][0])]
+    assert a["mean"] == b["mean"] and figures[0] == figures[1]  # the same checkpoint, the same run
+    assert a["controller"].startswith("s3://")
+    wrong = followme(
+        "evaluate", "--controller", "s3://fleet/clinic/policies/sim/none", "--out", str(tmp_path / "w"), *args
+    )
+    assert wrong.returncode == 2 and "no checkpoint there" in one_json_object(wrong.stdout)["error"]

@@ -278,11 +278,11 @@ def _hardware_seed(text: str) -> int | str:
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from app.evaluation.runner import BUILTIN_CONTROLLERS, EvaluateConfig, summary_path
 
-    if args.controller.startswith("s3://"):  # a checkpoint in the fleet: fetched once into the cache
+    if args.controller.startswith("s3://"):  # each run fetches it (resolve_controller): no shared disk
         from app.fleet.remote import local_checkpoint
 
-        args.controller = str(local_checkpoint(args.controller))
-    if args.controller not in BUILTIN_CONTROLLERS and not Path(args.controller).is_dir():
+        local_checkpoint(args.controller)  # here first: a wrong address is bad input before any run
+    elif args.controller not in BUILTIN_CONTROLLERS and not Path(args.controller).is_dir():
         raise BadInputError(
             f"--controller {args.controller!r}: not baseline or expert, and no checkpoint directory there"
         )

@@ -187,6 +187,16 @@ def _f(value: float | None, width: int, digits: int) -> str:
     return f"{value:{width}.{digits}f}" if value is not None else f"{'-':>{width}}"
 
 
+def local_checkpoint_dir(controller: str) -> str:
+    """A checkpoint directory on this machine: an ``s3://`` one is fetched here, by whoever runs the
+    evaluation (a Ray worker on another node, say), through the fleet cache."""
+    if not str(controller).startswith("s3://"):
+        return str(controller)
+    from app.fleet.remote import local_checkpoint
+
+    return str(local_checkpoint(str(controller)))
+
+
 def resolve_controller(config: EvaluateConfig) -> tuple[SimulateConfig, float, str]:
     """The simulate settings for the controller, its target distance and where that came from.
 
@@ -208,7 +218,7 @@ def resolve_controller(config: EvaluateConfig) -> tuple[SimulateConfig, float, s
     else:
         from trainer.policy import PolicyController
 
-        policy = PolicyController.load(config.controller)
+        policy = PolicyController.load(local_checkpoint_dir(config.controller))
         sim = replace(base, controller="policy", policy=policy, policy_name=str(config.controller))
         target, source = policy.true_target_distance_m, "checkpoint (ground truth)"
         if not math.isfinite(target):
@@ -233,7 +243,7 @@ def resolve_radios(config: EvaluateConfig, checkpoint_data: Mapping[str, Any] | 
     if checkpoint_data is None:
         from trainer.checkpoint import load_checkpoint
 
-        checkpoint_data = load_checkpoint(config.controller).data
+        checkpoint_data = load_checkpoint(local_checkpoint_dir(config.controller)).data
     return demonstrations_radios(checkpoint_data)
 
 
@@ -342,6 +352,7 @@ __all__ = [
     "RunRecord",
     "demonstrations_radios",
     "evaluate",
+    "local_checkpoint_dir",
     "resolve_controller",
     "resolve_radios",
     "session_path",

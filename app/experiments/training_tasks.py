@@ -1,9 +1,10 @@
 """Training as a task: sessions and a config in, a checkpoint directory out (reused when present).
 
 The spec carries the sessions and the checkpoint as strings, so it pickles to any worker and names
-its inputs the way a worker can reach them: a local path on one machine or a shared disk, and (once
-:mod:`recorder` reads ``s3://`` sessions, docs/fleet.md) an object-store path. A task whose checkpoint
-is already written returns at once, so an interrupted study resumes.
+its inputs the way a worker can reach them: a local path on one machine or a shared disk, or an
+``s3://`` object or fleet prefix, fetched by the worker itself into its own cache
+(:func:`app.fleet.remote.local_sessions`), so a cluster needs no shared disk for its inputs. A task
+whose checkpoint is already written returns at once, so an interrupted study resumes.
 """
 
 from __future__ import annotations
@@ -32,8 +33,12 @@ def train_checkpoint(spec: TrainSpec) -> str:
 
     path = Path(spec.checkpoint)
     if not (path / "checkpoint.json").exists():
-        # s3 hook: train() reads the sessions with recorder.reader.read_session (trainer.dataset)
-        result = train(list(spec.sessions), spec.config, threads=spec.threads)
+        sessions: list[str | Path] = list(spec.sessions)
+        if any(s.startswith("s3://") for s in spec.sessions):
+            from app.fleet.remote import local_sessions
+
+            sessions = list(local_sessions(spec.sessions))
+        result = train(sessions, spec.config, threads=spec.threads)
         save_checkpoint(result, path, overwrite=True)
     return spec.checkpoint
 
