@@ -44,12 +44,18 @@ def timed_evaluate(config: EvaluateConfig) -> tuple[float, float, dict[str, Any]
     return started, time.time(), result.runs[0].metrics.as_dict()
 
 
-def study(out: Path, seeds: int) -> list[Task]:
+def study(out: Path, seeds: int, duration_s: float | None = None) -> list[Task]:
     tasks = []
     for controller in CONTROLLERS:
         for seed in range(seeds):
             config = EvaluateConfig(
-                controller=controller, scenario=COURSE, out=out, seeds=(seed,), figures=False, overwrite=True
+                controller=controller,
+                scenario=COURSE,
+                out=out,
+                seeds=(seed,),
+                figures=False,
+                overwrite=True,
+                duration_s=duration_s,
             )
             tasks.append(Task(f"{controller} on {COURSE} seed {seed}", timed_evaluate, (config,)))
     return tasks
@@ -59,11 +65,11 @@ def _relocated(tasks: list[Task], out: Path) -> list[Task]:
     return [replace(t, args=(replace(t.args[0], out=out),)) for t in tasks]
 
 
-def measure(seeds: int, cpus: int) -> dict[str, Any]:
+def measure(seeds: int, cpus: int, duration_s: float | None = None) -> dict[str, Any]:
     from app.experiments.ray_runs import RayRunner
 
     with tempfile.TemporaryDirectory(prefix="bench-ray-") as tmp:
-        tasks = study(Path(tmp) / "serial", seeds)
+        tasks = study(Path(tmp) / "serial", seeds, duration_s)
         t0 = time.perf_counter()
         with SerialRunner() as serial_runner:
             serial = serial_runner.run("serial", tasks)
@@ -140,9 +146,16 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seeds", type=int, default=15, help="simulation seeds per controller")
     parser.add_argument("--cpus", type=int, default=2, help="the local Ray's CPUs")
+    parser.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        metavar="SECONDS",
+        help="each run's length (default: the course's)",
+    )
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
-    result = measure(args.seeds, args.cpus)
+    result = measure(args.seeds, args.cpus, args.duration)
     if args.json:
         print(json.dumps(result))
     else:
