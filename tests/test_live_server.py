@@ -235,9 +235,11 @@ def test_a_socket_from_another_site_is_refused(tmp_path: Path) -> None:
             _welcome(ws)
 
 
-def test_serving_off_loopback_generates_a_token(tmp_path: Path) -> None:
-    with live_chair(tmp_path, host="0.0.0.0") as ui:
-        assert ui.token and len(ui.token) >= 16
+def test_a_ui_with_a_token_refuses_requests_without_it(tmp_path: Path) -> None:
+    # Off loopback a token is generated (resolve_token, tests/test_live_runtime.py); the gateway's rule
+    # is the same for a given one, tested here on 127.0.0.1 (servers in tests bind nothing else).
+    with live_chair(tmp_path, token="t0ken-for-the-gateway-test") as ui:
+        assert ui.token == "t0ken-for-the-gateway-test"
         assert f"?token={ui.token}" in ui.url
         assert _get(f"http://127.0.0.1:{ui.gateway.port}/")[0] == 403
 

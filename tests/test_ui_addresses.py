@@ -3,7 +3,8 @@
 The QR code is checked three ways: what the terminal shows is the library's matrix (parsed back from
 the printed half blocks), it decodes (zxing-cpp, rasterized from the printed text) to the LAN
 address with the token, and the UI's panel shows it (a real browser's screenshot of the image,
-decoded). The LAN address printed is one of this machine's, and the server answers on it.
+decoded). The LAN addresses printed are this machine's. The servers here bind 127.0.0.1 only, as every
+test's: off-loopback output is checked from ``served_addresses()`` with the machine's own addresses.
 """
 
 from __future__ import annotations
@@ -13,7 +14,6 @@ import os
 import socket
 import subprocess
 import sys
-import urllib.request
 from pathlib import Path
 from typing import Any
 from urllib.parse import urlsplit
@@ -49,11 +49,6 @@ def rasterize(rows: list[list[bool]], pixels: int = 6) -> np.ndarray:
     """Modules as a greyscale image (dark 0, light 255), ``pixels`` a module."""
     grey = np.where(np.asarray(rows, dtype=bool), 0, 255).astype(np.uint8)
     return grey.repeat(pixels, axis=0).repeat(pixels, axis=1)
-
-
-def lan_ip() -> str | None:
-    addresses = lan_ipv4_addresses()
-    return addresses[0].ip if addresses else None
 
 
 # -- addresses ----------------------------------------------------------------------------------------
@@ -135,57 +130,26 @@ def test_the_svg_is_the_same_matrix() -> None:
 
 
 @pytest.mark.slow
-def test_followme_demo_on_the_lan_prints_its_addresses_the_json_and_a_code_that_opens_it(
-    tmp_path: Path,
-) -> None:
-    ip = lan_ip()
-    if ip is None:
-        pytest.skip("this machine has no LAN address")
+def test_followme_demo_prints_its_addresses_with_the_token_and_the_json(tmp_path: Path) -> None:
+    # Servers in tests bind 127.0.0.1 only: the LAN lines and the terminal code are checked above from
+    # served_addresses() with this machine's own LAN addresses; here the real command, on loopback.
     done = subprocess.run(
-        [sys.executable, "-m", "followme", "demo", "--host", "0.0.0.0", "--port", "0", "--token", TOKEN,
+        [sys.executable, "-m", "followme", "demo", "--host", "127.0.0.1", "--port", "0", "--token", TOKEN,
          "--duration", "4", "--json", "--sessions", str(tmp_path)],
         check=False, cwd=ROOT, capture_output=True, text=True, timeout=90,
     )  # fmt: skip
     assert done.returncode == 0, done.stderr
     summary = json.loads(done.stdout)  # stdout is exactly one JSON object
     addresses: list[dict[str, Any]] = summary["addresses"]
-    assert addresses[0]["host"] == ip and all(f"?token={TOKEN}" in a["ui"] for a in addresses)
     port = urlsplit(summary["url"]).port
-    assert summary["phone_qr"] == addresses[0]["teleop"] == f"http://{ip}:{port}/teleop.html?token={TOKEN}"
+    assert [a["host"] for a in addresses] == ["127.0.0.1"] and addresses[0]["where"] == "loopback"
+    assert (
+        summary["phone_qr"] == addresses[0]["teleop"] == f"http://127.0.0.1:{port}/teleop.html?token={TOKEN}"
+    )
     err = done.stderr.splitlines()
-    assert f"followme UI: {addresses[0]['ui']}  ({addresses[0]['where']})" in err
-    assert f"teleop page (phone): {addresses[0]['teleop']}  ({addresses[0]['where']})" in err
-    start = err.index(f"scan to open the teleop page on a phone: {summary['phone_qr']}") + 1
-    size = QrCode.of(summary["phone_qr"]).size
-    printed = rows_from_terminal(err[start : start + (size + 1) // 2])
-    assert decode(rasterize(printed)) == [summary["phone_qr"]]
-
-
-@pytest.mark.slow
-@pytest.mark.browser
-def test_the_ui_shows_the_code_of_its_lan_teleop_address_and_the_address_answers(tmp_path: Path) -> None:
-    require_browser()
-    ip = lan_ip()
-    if ip is None:
-        pytest.skip("this machine has no LAN address")
-    with live_chair(tmp_path, host="0.0.0.0", token=TOKEN) as ui, chromium() as browser:
-        phone = ui.addresses[0]
-        assert phone.host == ip and phone.teleop.endswith(f"/teleop.html?token={TOKEN}")
-        with urllib.request.urlopen(phone.teleop, timeout=10) as response:  # over the LAN address
-            assert response.status == 200 and b"teleop" in response.read()
-        page = browser.new_page(viewport={"width": 1400, "height": 1000})
-        page.goto(phone.ui)
-        image = page.get_by_role("img", name=QR_ALT)
-        image.wait_for(timeout=20_000)
-        image.scroll_into_view_if_needed()
-        png = image.screenshot()
-        page.get_by_text(phone.teleop).first.wait_for()
-        page.close()
-    import io
-
-    from PIL import Image
-
-    assert decode(np.asarray(Image.open(io.BytesIO(png)).convert("L"))) == [phone.teleop]
+    assert f"followme UI: {addresses[0]['ui']}" in err
+    assert f"teleop page (phone): {summary['phone_qr']}" in err
+    assert not any(line.startswith("scan to open") for line in err)  # a phone cannot open 127.0.0.1
 
 
 @pytest.mark.slow

@@ -98,12 +98,16 @@ def cmd_review(args: argparse.Namespace) -> int:
         if problem:
             ui.close()
             raise BadInputError(problem)
+    from app.ui.addresses import served_addresses
+
+    urls = [a.ui for a in served_addresses(args.host, ui.gateway.port, ui.token)]
     if args.json:
         entries = ui.library.entries
         listed = {"sessions": sum(e.ok for e in entries), "other_files": sum(not e.ok for e in entries)}
-        sys.stdout.write(json.dumps({"url": ui.url, **listed}) + "\n")
+        sys.stdout.write(json.dumps({"url": ui.url, "urls": urls, **listed}) + "\n")
     else:
-        print(f"followme review: {ui.url}", flush=True)
+        for url in urls:  # off loopback: every LAN address with the token, as followme demo prints them
+            print(f"followme review: {url}", flush=True)
     sys.stdout.flush()
     try:
         serve_until_stopped(args.duration)
