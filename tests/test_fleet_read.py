@@ -84,6 +84,14 @@ def test_the_review_lists_a_fleet_from_its_index_alone(fleet: Path, tmp_path: Pa
     assert names == ["a.mcap", "b.mcap"] and all(e["chair_id"] == "sim" for e in listed["entries"])
     assert not (tmp_path / "cache").exists() or not any((tmp_path / "cache").rglob("*.mcap"))
     assert [e.ticks for e in library_entries("s3://fleet/clinic", client())] == [1000, 1000]
+    chosen = one_json_object(
+        followme("review", "--list", "s3://fleet/clinic", "--chair", "ward-9", "--json").stdout
+    )
+    assert chosen["entries"] == []  # --chair selects on the index
+    since = one_json_object(
+        followme("review", "--list", "s3://fleet/clinic", "--since", "2000-01-01", "--json").stdout
+    )
+    assert len(since["entries"]) == 2
 
 
 def test_shadow_and_export_take_remote_sessions_and_checkpoints(fleet: Path, tmp_path: Path) -> None:

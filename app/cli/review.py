@@ -12,6 +12,7 @@ from typing import Any
 from app.cli.common import (
     EXIT_OK,
     BadInputError,
+    add_fleet_selection,
     add_json,
     add_serve_arguments,
     emit,
@@ -35,6 +36,7 @@ def add_parsers(sub: Any) -> None:
         metavar="DIR_OR_FILE",
         help="folders, session files, or s3://BUCKET/PREFIX fleets (listed from their index alone)",
     )
+    add_fleet_selection(review)
     add_serve_arguments(review, default_port=8090)
     review.add_argument(
         "--list", action="store_true", help="print the library (sessions and bad files) and exit"
@@ -78,16 +80,21 @@ def _library_text(entries: list[Any]) -> str:
 
 def cmd_review(args: argparse.Namespace) -> int:
     _check_sources(args.sources)
+    from app.fleet.index import IndexFilter
+
+    selection = IndexFilter(tuple(args.chair), args.since, args.min_interventions)
     if args.list:
         from app.review.library import scan_library
 
-        entries = scan_library(args.sources)
+        entries = scan_library(args.sources, selection)
         emit(args, {"entries": [e.as_dict() for e in entries]}, _library_text(entries))
         return EXIT_OK
     from app.ui.review.server import ReviewUI
     from app.ui.server import UiConfig
 
-    ui = ReviewUI(args.sources, UiConfig(host=args.host, port=args.port, token=args.token))
+    ui = ReviewUI(
+        args.sources, UiConfig(host=args.host, port=args.port, token=args.token), selection=selection
+    )
     try:
         ui.start()
     except OSError as exc:

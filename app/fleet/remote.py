@@ -149,7 +149,7 @@ def index_entries(url: str, selection: IndexFilter | None = None, client: Any = 
     return sorted(chosen, key=lambda e: (e.start or "", e.key))
 
 
-def library_entries(url: str, client: Any = None) -> list[LibraryEntry]:
+def library_entries(url: str, client: Any = None, selection: IndexFilter | None = None) -> list[LibraryEntry]:
     """The review library's entries for the fleet at ``url``, from its index alone."""
     from app.review.library import LibraryEntry
 
@@ -171,7 +171,7 @@ def library_entries(url: str, client: Any = None) -> list[LibraryEntry]:
             source=e.source,
             labels=e.labels,
         )
-        for e in index_entries(url, None, client)
+        for e in index_entries(url, selection, client)
     ]
 
 

@@ -115,11 +115,12 @@ def list_entry(path: str | os.PathLike[str]) -> LibraryEntry:
     return replace(_entry(summary), labels=counts)
 
 
-def scan_library(sources: Iterable[str | os.PathLike[str]]) -> list[LibraryEntry]:
+def scan_library(sources: Iterable[str | os.PathLike[str]], selection: Any = None) -> list[LibraryEntry]:
     """Every ``.mcap`` in the given folders (not their subfolders) and files, oldest first.
 
     An ``s3://BUCKET/PREFIX`` source lists the sessions of that fleet's index, from the index alone
-    (nothing is downloaded until a session is opened: :func:`app.fleet.remote.library_entries`).
+    (nothing is downloaded until a session is opened: :func:`app.fleet.remote.library_entries`),
+    narrowed by ``selection`` (an :class:`app.fleet.index.IndexFilter`: ``--chair`` and the like).
     Sessions sort by their first tick; files that cannot be listed come last, by name.
     """
     paths: list[Path] = []
@@ -128,7 +129,7 @@ def scan_library(sources: Iterable[str | os.PathLike[str]]) -> list[LibraryEntry
         if isinstance(source, str) and source.startswith("s3://"):
             from app.fleet.remote import library_entries
 
-            remote += library_entries(source)
+            remote += library_entries(source, selection=selection)
             continue
         path = Path(source)
         if path.is_dir():

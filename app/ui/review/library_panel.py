@@ -8,6 +8,7 @@ import os
 import threading
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 import viser
 
@@ -63,9 +64,15 @@ class LibraryPanel:
     """Lists ``sources``; ``on_open(path)`` opens a session (and raises nothing: it reports)."""
 
     def __init__(
-        self, server: viser.ViserServer, sources: Sequence[Path], on_open: Callable[[str], str | None]
+        self,
+        server: viser.ViserServer,
+        sources: Sequence[Path | str],
+        on_open: Callable[[str], str | None],
+        selection: Any = None,
     ) -> None:
         self.sources = list(sources)
+        self.selection = selection
+        """Which sessions of an ``s3://`` source to list (``app.fleet.index.IndexFilter``)."""
         self.on_open = on_open
         self.entries: list[LibraryEntry] = []
         self._by_option: dict[str, LibraryEntry] = {}
@@ -96,7 +103,7 @@ class LibraryPanel:
 
     def rescan(self, select: str | None = None) -> None:
         previous = self.selected.path if self.selected is not None else None
-        self.entries = scan_library(self.sources)
+        self.entries = scan_library(self.sources, self.selection)
         self._by_option = {self.option(k, e): e for k, e in enumerate(self.entries, start=1)}
         self.table.content = library_markdown(self.entries)
         options = tuple(self._by_option) or (_NONE,)

@@ -46,7 +46,14 @@ PLOTS_WIDTH_PX = 560
 class ReviewUI:
     """Builds the review server over ``sources`` (folders and files); ``start()`` serves."""
 
-    def __init__(self, sources: Sequence[Path], config: UiConfig | None = None, *, fps: float = 30.0) -> None:
+    def __init__(
+        self,
+        sources: Sequence[Path | str],
+        config: UiConfig | None = None,
+        *,
+        fps: float = 30.0,
+        selection: Any = None,
+    ) -> None:
         import rich
         import viser
 
@@ -61,7 +68,7 @@ class ReviewUI:
         self._lock = threading.RLock()
         """Held while the open session is swapped and while a frame is drawn: a frame never mixes two."""
         self.player = Player(self._render, fps=fps)
-        self.library = LibraryPanel(server, sources, self.open)
+        self.library = LibraryPanel(server, sources, self.open, selection)
         self.controls = PlayerControls(server, self.player)
         self.events = EventsPanel(server, self.player.seek_row)
         self.metrics = MetricsPanel(server)
