@@ -8,6 +8,7 @@ which takes about a second per hour of session.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 from typing import Any
@@ -16,6 +17,17 @@ import numpy as np
 
 from recorder.model import Mode
 from recorder.reader import SessionSummary, read_session, read_summary
+
+HASH_BLOCK = 4 * 1024 * 1024
+
+
+def file_sha256(path: str | os.PathLike[str]) -> str:
+    """SHA-256 of a file's bytes: how a dataset export and the fleet sync know a session file again."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as stream:
+        while block := stream.read(HASH_BLOCK):
+            digest.update(block)
+    return digest.hexdigest()
 
 
 def session_info(path: str | os.PathLike[str], summary: SessionSummary | None = None) -> dict[str, Any]:
@@ -90,4 +102,4 @@ def _mode_counts(summary: SessionSummary) -> dict[str, int]:
     return out
 
 
-__all__ = ["format_info", "session_info"]
+__all__ = ["file_sha256", "format_info", "session_info"]

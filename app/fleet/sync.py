@@ -26,7 +26,6 @@ What ends up in the bucket::
 
 from __future__ import annotations
 
-import hashlib
 import json
 import socket
 import tempfile
@@ -41,7 +40,8 @@ from typing import Any
 from app.fleet.index import FleetEntry, load_index, update_index
 from app.fleet.objectstore import ObjectStoreError, S3Location, error_code, error_text
 from app.review.library import BEING_WRITTEN_S, LibraryEntry, list_entry
-from recorder.labels import LABELS_SUFFIX, LabelsError, labels_path, load_labels
+from recorder.info import file_sha256
+from recorder.labels import LabelsError, labels_path, load_labels
 from recorder.metadata import utc_now_iso
 from recorder.writer import being_recorded
 
@@ -50,17 +50,8 @@ INDEX_BATCH = 100
 """Sessions uploaded between two index updates (``--index-every``). A killed sync's uploads past the
 last update are indexed by the next sync without being sent again; each update reads and writes the
 whole index (5.8 MB for 10,000 sessions), so it is not done per session."""
-HASH_BLOCK = 4 * 1024 * 1024
 UPLOAD_WORKERS = 8
 """Sessions synced at once: each is mostly waiting on the network (hashing and summaries are quick)."""
-
-
-def sha256_file(path: Path) -> str:
-    digest = hashlib.sha256()
-    with path.open("rb") as stream:
-        while block := stream.read(HASH_BLOCK):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 @dataclass
@@ -106,7 +97,7 @@ class HashCache:
             known = self._data["hashes"].get(str(path))
         if known is not None and known[:2] == stamp:
             return str(known[2])
-        digest = sha256_file(path)
+        digest = file_sha256(path)
         with self._lock:
             self._data["hashes"][str(path)] = [*stamp, digest]
         return digest
@@ -168,6 +159,7 @@ class FleetSync:
         except Exception as exc:
             raise ObjectStoreError(error_text(exc, f"cannot reach bucket {self.location.bucket!r}")) from exc
         entries, _ = load_index(self.client, self.location)
+        self.report.index_entries = len(entries)
         by_key = {e.key: e for e in entries}
         by_origin_name = {(e.origin, Path(e.key).name): e for e in entries}
         files = sorted(p for p in self.sessions.glob("*.mcap") if p.is_file())
@@ -187,8 +179,6 @@ class FleetSync:
         if self.delete:
             self._delete(entries, {p.name for p in files})
         self.cache.save()
-        final, _ = load_index(self.client, self.location)
-        self.report.index_entries = len(final)
         self.report.seconds = time.perf_counter() - start
         return self.report
 
@@ -208,7 +198,7 @@ class FleetSync:
         labels_sha = self.cache.sha256(labels) if labels.is_file() else ""
         if known is not None and self.cache.sent(self.location.url(), known.key) == local_sha:
             if labels_sha != known.labels_sha256:
-                return self._labels(known, labels, labels_sha)
+                return self._labels(known, path, labels_sha)
             self.report.unchanged += 1
             return None
         entry = list_entry(path)
@@ -226,7 +216,7 @@ class FleetSync:
         else:
             self.report.skipped.append({"session": str(path), "reason": entry.reason or entry.status})
             return None
-        return self._labels(synced, labels, labels_sha)
+        return self._labels(synced, path, labels_sha)
 
     def _upload_session(
         self,
@@ -238,7 +228,7 @@ class FleetSync:
         *,
         recovered: bool,
     ) -> FleetEntry:
-        sha = local_sha if upload == source else sha256_file(upload)
+        sha = local_sha if upload == source else file_sha256(upload)
         chair = entry.chair_id or "unknown"
         key = self.location.key("sessions", chair, source.name)
         other = by_key.get(key)
@@ -272,15 +262,17 @@ class FleetSync:
             synced_at=utc_now_iso(),
         )
 
-    def _labels(self, entry: FleetEntry, labels: Path, labels_sha: str) -> FleetEntry:
+    def _labels(self, entry: FleetEntry, session: Path, labels_sha: str) -> FleetEntry:
+        """``entry`` with the session's labels sidecar sent (when it has one: ``labels_sha``)."""
         if not labels_sha:
             return entry
+        labels = labels_path(session)
         key = entry.key.removesuffix(".mcap") + ".labels.json"
         self._put_file(labels, key, labels_sha, {})
         self.report.labels.append(str(labels))
         counts: dict[str, int] = {}
         try:
-            for segment in load_labels(entry_session_path(labels)).segments:
+            for segment in load_labels(session).segments:
                 counts[segment.kind] = counts.get(segment.kind, 0) + 1
         except LabelsError:
             counts = entry.labels  # a damaged file is still synced as it is: training refuses it
@@ -288,7 +280,7 @@ class FleetSync:
 
     def _flush(self) -> None:
         if self._pending:
-            update_index(self.client, self.location, self._pending)
+            self.report.index_entries = len(update_index(self.client, self.location, self._pending))
             self.cache.save()
             self.progress(f"indexed {len(self._pending)} sessions")
             self._pending = []
@@ -315,7 +307,8 @@ class FleetSync:
                 self.client.delete_object(Bucket=self.location.bucket, Key=key)
             self.report.deleted.append(entry.key)
         if gone:
-            update_index(self.client, self.location, remove=[e.key for e in gone])
+            written = update_index(self.client, self.location, remove=[e.key for e in gone])
+            self.report.index_entries = len(written)
 
     # -- objects ---------------------------------------------------------------------------------------
 
@@ -372,11 +365,6 @@ class FleetSync:
         self.report.bytes_sent += path.stat().st_size
 
 
-def entry_session_path(labels: Path) -> Path:
-    """The session a labels sidecar belongs to (``NAME.labels.json`` → ``NAME.mcap``)."""
-    return labels.with_name(labels.name.removesuffix(LABELS_SUFFIX) + ".mcap")
-
-
 def shared_transfer(client: Any, concurrency: int) -> Any:
     """boto3's ``S3Transfer`` with room for ``concurrency`` uploads at once (multipart past 16 MB)."""
     from boto3.s3.transfer import S3Transfer, TransferConfig
@@ -409,6 +397,5 @@ __all__ = [
     "FleetSync",
     "HashCache",
     "SyncReport",
-    "sha256_file",
     "shared_transfer",
 ]

@@ -18,7 +18,7 @@
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -109,6 +109,25 @@ def _stem(path: str | os.PathLike[str], used: set[str]) -> str:
     return stem
 
 
+def _file_each(
+    sessions: Sequence[str | os.PathLike[str]],
+    loaded: list[SessionArrays],
+    target: Path,
+    report: ExportReport,
+    *,
+    suffix: str,
+    write: Callable[[str | os.PathLike[str], SessionArrays, Path], object],
+) -> None:
+    """One file ``<session stem><suffix>`` per session, written by ``write(session, arrays, path)``."""
+    used: set[str] = set()
+    for session, arrays in zip(sessions, loaded, strict=True):
+        path = target / f"{_stem(session, used)}{suffix}"
+        write(session, arrays, path)
+        report.files.append(str(path))
+        report.sessions += 1
+        report.frames += len(arrays)
+
+
 def _foxglove(
     sessions: Sequence[str | os.PathLike[str]],
     loaded: list[SessionArrays],
@@ -117,13 +136,7 @@ def _foxglove(
 ) -> None:
     from app.interop.foxglove_export import write_foxglove_copy
 
-    used: set[str] = set()
-    for session, arrays in zip(sessions, loaded, strict=True):
-        path = target / f"{_stem(session, used)}.foxglove.mcap"
-        write_foxglove_copy(session, arrays, path)
-        report.files.append(str(path))
-        report.sessions += 1
-        report.frames += len(arrays)
+    _file_each(sessions, loaded, target, report, suffix=".foxglove.mcap", write=write_foxglove_copy)
 
 
 def _csv(
@@ -135,13 +148,10 @@ def _csv(
     from app.review.export import ticks_csv
     from recorder.labels import load_labels
 
-    used: set[str] = set()
-    for session, arrays in zip(sessions, loaded, strict=True):
-        path = target / f"{_stem(session, used)}.csv"
+    def write(session: str | os.PathLike[str], arrays: SessionArrays, path: Path) -> None:
         path.write_bytes(ticks_csv(arrays, load_labels(session)))
-        report.files.append(str(path))
-        report.sessions += 1
-        report.frames += len(arrays)
+
+    _file_each(sessions, loaded, target, report, suffix=".csv", write=write)
 
 
 def _rosbag2(

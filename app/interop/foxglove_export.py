@@ -38,6 +38,7 @@ from app.evaluation.metrics import MAX_READING_AGE_S
 from app.interop.foxglove_scene import (
     OFFSET_SCHEMA,
     OFFSET_TOPIC,
+    SCENE_EVERY_TICKS,
     SCENE_TOPIC,
     TRANSFORMS_TOPIC,
     FoxgloveScene,
@@ -47,9 +48,6 @@ from app.interop.foxglove_scene import (
 )
 from app.review.derive import dead_reckon, leader_estimate_chair, session_mounts
 from recorder.arrays import SessionArrays
-
-SCENE_EVERY_TICKS = 2
-"""A scene update every second tick (25 Hz), as the live Foxglove view and the UI's scene."""
 
 COPY_RECORD = "followme_foxglove_copy"
 """Metadata record of the copy: its source, the scene's rate and the software that made it."""
@@ -181,4 +179,4 @@ def write_foxglove_copy(
     return written
 
 
-__all__ = ["COPY_RECORD", "SCENE_EVERY_TICKS", "scene_frames", "write_foxglove_copy"]
+__all__ = ["COPY_RECORD", "scene_frames", "write_foxglove_copy"]

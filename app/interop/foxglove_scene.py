@@ -50,6 +50,9 @@ from recorder.schemas import BASE_FRAME, UWB_FRAMES, WORLD_FRAME
 
 SCENE_TOPIC = "/followme/scene"
 TRANSFORMS_TOPIC = "/followme/transforms"
+SCENE_EVERY_TICKS = 2
+"""A scene update every second tick (25 Hz, the UI's own scene rate), live and in a session's copy:
+the same tick index picks the same ticks in both."""
 OFFSET_TOPIC = "/followme/leader_offset"
 """The leader's distance and angular offset from the chair, estimated and (in simulation) true: what
 the paper's Table II scores, as a small JSON message a Foxglove plot reads directly."""
@@ -269,6 +272,7 @@ class FoxgloveScene:
 __all__ = [
     "OFFSET_SCHEMA",
     "OFFSET_TOPIC",
+    "SCENE_EVERY_TICKS",
     "SCENE_TOPIC",
     "TRANSFORMS_TOPIC",
     "FoxgloveScene",

@@ -34,10 +34,9 @@ from app.interop import lerobot_files as files
 from app.interop import lerobot_layout as layout
 from app.interop import lerobot_stats as stats
 from recorder.arrays import SessionArrays
+from recorder.info import file_sha256
 from recorder.labels import SessionLabels
 from recorder.reader import read_session
-
-MB = 1024 * 1024
 
 
 class LeRobotDatasetError(ValueError):
@@ -67,15 +66,6 @@ class _Session:
     labels: SessionLabels
     content_hash: str
     session_id: str
-
-
-def content_hash(path: str | os.PathLike[str]) -> str:
-    """SHA-256 of the session file: the same recording, byte for byte."""
-    digest = hashlib.sha256()
-    with open(path, "rb") as stream:
-        while block := stream.read(4 * MB):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def session_id(arrays: SessionArrays) -> str:
@@ -242,7 +232,7 @@ def _read_new(
     for source in sessions:
         arrays = read_session(source)
         labels = session_labels(arrays)  # a damaged labels file stops the export, as it stops training
-        item = _Session(os.fspath(source), arrays, labels, content_hash(source), session_id(arrays))
+        item = _Session(os.fspath(source), arrays, labels, file_sha256(source), session_id(arrays))
         if item.content_hash in hashes or item.session_id in ids:
             same = "the same file" if item.content_hash in hashes else "the same session id"
             report.skipped.append({"session": item.path, "reason": f"already in the dataset ({same})"})
@@ -338,4 +328,4 @@ def _dataset_stats(rows: list[dict[str, Any]], features: dict[str, Any]) -> dict
     return stats.stats_json(aggregated)
 
 
-__all__ = ["LeRobotDatasetError", "LeRobotReport", "content_hash", "pairs_of", "session_id", "write_lerobot"]
+__all__ = ["LeRobotDatasetError", "LeRobotReport", "pairs_of", "session_id", "write_lerobot"]

@@ -32,6 +32,7 @@ from foxglove.websocket import WebSocketServer
 from app.interop.foxglove_scene import (
     OFFSET_SCHEMA,
     OFFSET_TOPIC,
+    SCENE_EVERY_TICKS,
     SCENE_TOPIC,
     TRANSFORMS_TOPIC,
     FoxgloveScene,
@@ -47,9 +48,6 @@ from recorder.model import Event, Tick
 from recorder.schemas import EVENTS_TOPIC, MESSAGE_ENCODING, SCHEMA_ENCODING, TOPICS, TickEncoder, schema_text
 
 log = logging.getLogger(__name__)
-
-SCENE_EVERY_TICKS = 2
-"""A scene update every second tick: 25 Hz, the rate of the UI's own scene."""
 
 
 class FoxgloveServeError(OSError):
