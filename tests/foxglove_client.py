@@ -106,7 +106,8 @@ class FoxgloveClient:
             store = _ros2_store(channel["schemaName"], channel["schema"])
             return store.deserialize_cdr(message.payload, channel["schemaName"])
         assert channel["schemaEncoding"] == "protobuf" and channel["encoding"] == "protobuf"
-        return _protobuf_class(channel["schemaName"], channel["schema"]).FromString(message.payload)
+        schema = base64.b64decode(channel["schema"])  # the protocol sends binary schemas in base64
+        return protobuf_class(channel["schemaName"], schema).FromString(message.payload)
 
 
 def _ros2_store(name: str, text: str) -> Any:
@@ -123,11 +124,11 @@ def _ros2_store(name: str, text: str) -> Any:
     return store
 
 
-def _protobuf_class(name: str, schema_b64: str) -> Any:
+def protobuf_class(name: str, descriptor_set: bytes) -> Any:
+    """The message class ``name`` from a serialized ``FileDescriptorSet`` (what a protobuf schema holds)."""
     from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 
-    files = descriptor_pb2.FileDescriptorSet.FromString(base64.b64decode(schema_b64))
     pool = descriptor_pool.DescriptorPool()
-    for file in files.file:
+    for file in descriptor_pb2.FileDescriptorSet.FromString(descriptor_set).file:
         pool.Add(file)
     return message_factory.GetMessageClass(pool.FindMessageTypeByName(name))

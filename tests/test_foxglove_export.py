@@ -17,6 +17,7 @@ from app.simulate import SimulateConfig, run_simulation
 from recorder.reader import read_session
 from recorder.schemas import TOPIC_BY_NAME, typestore
 from tests.conftest import write_crashed
+from tests.foxglove_client import protobuf_class
 from tests.test_cli import followme, one_json_object
 
 LAYOUT = Path(__file__).parent.parent / "docs" / "foxglove" / "followme-layout.json"
@@ -62,7 +63,7 @@ def test_the_copy_holds_every_record_of_the_session_and_the_scene(session: Path,
     assert (again.ranges[again.range_valid] == arrays.ranges[arrays.range_valid]).all()
     scenes = [m for m in copied if m[0] == SCENE_TOPIC]
     assert len(scenes) == 500 and scenes[0][1:3] == ("foxglove.SceneUpdate", "protobuf")
-    decoded = _protobuf(scenes[-1][3], "foxglove.SceneUpdate").FromString(scenes[-1][6])
+    decoded = protobuf_class("foxglove.SceneUpdate", scenes[-1][3]).FromString(scenes[-1][6])
     ids = {e.id for e in decoded.entities}
     assert {"chair", "radio_1", "radio_2", "leader_estimate", "leader_truth"} <= ids
     offsets = [json.loads(m[6]) for m in copied if m[0] == OFFSET_TOPIC]
@@ -92,7 +93,7 @@ def test_the_layout_names_only_topics_and_fields_that_exist(copy: Path, tmp_path
             if encoding == "ros2msg":
                 samples[topic] = typestore().deserialize_cdr(data, TOPIC_BY_NAME[topic].msgtype)
             elif encoding == "protobuf":
-                samples[topic] = _protobuf(schema, schema_name).FromString(data)
+                samples[topic] = protobuf_class(schema_name, schema).FromString(data)
             else:
                 samples[topic] = json.loads(data)
     for message_path in paths:
@@ -111,15 +112,6 @@ def _panels(node: Any) -> set[str]:
     if isinstance(node, str):
         return {node}
     return _panels(node["first"]) | _panels(node["second"])
-
-
-def _protobuf(descriptor_set: bytes, name: str) -> Any:
-    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
-
-    pool = descriptor_pool.DescriptorPool()
-    for file in descriptor_pb2.FileDescriptorSet.FromString(descriptor_set).file:
-        pool.Add(file)
-    return message_factory.GetMessageClass(pool.FindMessageTypeByName(name))
 
 
 def test_the_cli_writes_a_copy_per_session_and_refuses_a_truncated_one(session: Path, tmp_path: Path) -> None:
