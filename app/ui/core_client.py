@@ -158,8 +158,10 @@ class CoreClient:
             with self._send_lock:
                 self._socket.send(m.encode(message))
         except OSError as exc:
-            self._lose(self._why_gone() if self._stopping else f"the core's socket failed: {exc}")
-            raise CoreLostError(self.lost) from None
+            # Only the receiving thread declares the core lost: replies the core sent before it closed
+            # its end are still queued here, and a send failing first (a heartbeat racing a shutdown
+            # reply) must not wake a request whose reply is about to be read.
+            raise CoreLostError(self.lost or f"the core's socket failed: {exc}") from None
 
     def request(self, message: m.Message, timeout_s: float = REQUEST_TIMEOUT_S) -> dict[str, Any]:
         """Send and wait for the reply's value; raises what the core raised (its text, its kind)."""
